@@ -1,0 +1,199 @@
+"""The TEAC agent: Algorithm 1 of the paper (Appendix C), one gradient step at a time.
+
+This is the only module that chains backward passes between networks. ``update`` follows
+Algorithm 1 in its exact order; each step cites its equation. Rows of a batch: the actor
+and the old actor run once on ``[s; s']`` stacked (``N`` rows each), since neither changes
+between the critic target (Eq. 41) and the actor loss (Eq. 45).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import distributions as dist
+from . import losses
+from .distributions import GaussianActor
+from .nn import TwinQ, cache_rows
+from .optim import Adam, polyak_update
+
+
+class TEACAgent:
+    """Actor π_θ, old actor π_θ̂, twin critics φ1, φ2, their targets φ̄, and the duals α, β."""
+
+    def __init__(self, obs_dim, act_dim, config, rng):
+        """``rng`` initialises the networks; ``self.rng`` (spawned from it) draws policy noise."""
+        self.config = config
+        self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
+        dtype = np.dtype(config.dtype)
+        self.actor = GaussianActor(obs_dim, act_dim, config.hidden, rng, dtype,
+                                   config.log_std_min, config.log_std_max, config.squash)
+        self.old_actor = self.actor.clone()
+        self.critic = TwinQ(obs_dim, act_dim, config.hidden, rng, dtype)
+        self.critic_target = self.critic.clone()
+        self.actor_opt = Adam(self.actor.flat, config.lr_actor)
+        self.critic_opt = Adam(self.critic.flat, config.lr_critic)
+        self.alpha, self.beta = float(config.alpha_init), float(config.beta_init)
+        self._dual_opts = {}
+        if config.dual_optimizer == "adam":
+            for name, lr in (("alpha", config.lr_alpha), ("beta", config.lr_beta)):
+                self._dual_opts[name] = Adam(np.zeros(1), lr)
+        self.eta_const = config.resolved_eta(act_dim)
+        self.e0 = losses.base_entropy(act_dim)
+        self.n_updates = 0
+        self.rng = np.random.default_rng(rng.integers(2**63))
+        self._actor_grad = np.empty_like(self.actor.flat)
+        self._critic_grad = np.empty_like(self.critic.flat)
+
+    # --- acting ---------------------------------------------------------------------------
+
+    def act(self, obs, deterministic=False):
+        """One action in [-1, 1]^A (unsquashed: in R^A) for one observation (obs_dim,)."""
+        s = np.asarray(obs, dtype=self.actor.flat.dtype)[None, :]
+        mu, log_std, _ = self.actor.forward(s)
+        if deterministic:
+            return (np.tanh(mu) if self.config.squash else mu)[0]
+        xi = self.rng.standard_normal(mu.shape).astype(mu.dtype)
+        return dist.sample(mu, log_std, xi, self.config.squash)[1][0]
+
+    # --- one update (Algorithm 1, lines 8-16) ------------------------------------------
+
+    def update(self, batch, xi=None, xi_old=None):
+        """One gradient step on a minibatch ``(s, a, r, s2, d)``; returns diagnostics.
+
+        ``xi`` (2N, A) and ``xi_old`` (2N, A, only for the independent-sample variant) fix
+        the policy noise (tests); by default they are drawn from ``self.rng``.
+        """
+        cfg = self.config
+        s, a, r, s2, d = batch
+        n, squash = s.shape[0], cfg.squash
+        dtype = self.actor.flat.dtype
+        if xi is None:
+            xi = self.rng.standard_normal((2 * n, self.act_dim)).astype(dtype)
+        alpha, beta = self.alpha, self.beta
+
+        # π_θ and π_θ̂ on [s; s'] (rows :n are s, rows n: are s').
+        states = np.concatenate([s, s2], axis=0)  # (2N, obs_dim)
+        mu, log_std, actor_cache = self.actor.forward(states)  # (2N, A) each
+        mu_old, log_std_old, _ = self.old_actor.forward(states)
+        u, a_pi, logp = dist.sample(mu, log_std, xi, squash)  # ã (rows :n) and a' (rows n:)
+        logp_old, p_u_old = self._old_log_prob(u, mu_old, log_std_old, xi_old)
+
+        # Eq. 40, 41: the critic target with a' ~ π_θ(·|s') and log π_θ̂ at the same a'.
+        q_targ, _ = self.critic_target.forward(s2, a_pi[n:])
+        q_targ_min, _ = losses.min_double_q(q_targ)
+        y, _ = losses.critic_target(r, d, q_targ_min, logp[n:], logp_old[n:], alpha, beta,
+                                    cfg.gamma)
+
+        # Eq. 42, 43: critic step, then polyak targets.
+        q, critic_cache = self.critic.forward(s, a)
+        loss_q, g_q = losses.critic_loss(q, y)
+        _, _, critic_grads = self.critic.backward(g_q["q"], critic_cache)
+        self.critic_opt.step(self.critic.net.flatten_grads(critic_grads, self._critic_grad))
+        polyak_update(self.critic_target.flat, self.critic.flat, cfg.kappa)
+
+        # Eq. 44, 45: actor loss at ã = f_θ(ξ; s) with the updated critics.
+        q_pi, pi_cache = self.critic.forward(s, a_pi[:n])
+        q_pi_min, g_min = losses.min_double_q(q_pi)
+        lp, lp_old = logp[:n], logp_old[:n]
+        loss_pi, g_pi = losses.actor_loss(lp, lp_old, q_pi_min, alpha, beta, cfg.actor_old_term)
+
+        # Eq. 13: the gradient through ã into Q, into log π_θ and into log π_θ̂.
+        _, d_a, _ = self.critic.backward(g_min["q"] * g_pi["q"], pi_cache, need_param_grads=False)
+        d_u_old = None if p_u_old is None else g_pi["logp_old"][:, None] * p_u_old[:n]
+        d_mu, d_log_std = dist.sample_backward(d_a, g_pi["logp"], d_u_old, mu[:n], log_std[:n],
+                                               xi[:n], u[:n], squash)
+        _, actor_grads = self.actor.backward(d_mu, d_log_std, (cache_rows(actor_cache[0], 0, n),
+                                                               actor_cache[1][:n]))
+
+        # Algorithm 1, line 13: θ̂ ← θ after the loss, before the step; then Eq. 46.
+        if self.n_updates % cfg.old_policy_refresh == 0:
+            self.old_actor.net.copy_from(self.actor.net)
+        self.actor_opt.step(self.actor.net.flatten_grads(actor_grads, self._actor_grad))
+
+        # Eq. 47-49: the duals, from the log-probabilities of this batch.
+        entropy = -float(np.mean(lp))
+        eta = self._eta(entropy, mu_old[:n], log_std_old[:n], xi[:n])
+        _, grad_alpha = losses.alpha_loss(alpha, lp, lp_old, cfg.tau)
+        _, grad_beta = losses.beta_loss(beta, lp, eta)
+        if cfg.learn_alpha:
+            self.alpha = self._dual_update("alpha", alpha, grad_alpha, cfg.lr_alpha)
+        if cfg.learn_beta:
+            self.beta = self._dual_update("beta", beta, grad_beta, cfg.lr_beta)
+        self.n_updates += 1
+
+        g_value, _ = losses.dual_function(alpha, beta, cfg.tau, eta, q_pi_min, lp, lp_old)
+        kl_exact = dist.gaussian_kl(mu[:n], log_std[:n], mu_old[:n], log_std_old[:n])
+        return {
+            "critic_loss": loss_q, "actor_loss": loss_pi, "alpha": alpha, "beta": beta,
+            "kl_estimate": -grad_alpha + cfg.tau, "kl_exact": float(np.mean(kl_exact)),
+            "entropy": entropy, "eta": eta, "q_mean": float(np.mean(q_pi_min)),
+            "dual_g": g_value,
+        }
+
+    def _old_log_prob(self, u, mu_old, log_std_old, xi_old):
+        """log π_θ̂ at the current actions (paper), or at its own sample (published code).
+
+        Returns ``(logp_old (2N,), ∂logp_old/∂u (2N, A) or None)``.
+        """
+        squash = self.config.squash
+        if self.config.old_logp_source == "same-action":
+            logp_old = dist.log_prob_from_u(u, mu_old, log_std_old, squash)
+            p_u = None
+            if self.config.actor_old_term:
+                p_u = dist.log_prob_from_u_grads(u, mu_old, log_std_old, squash)[0]
+            return logp_old, p_u
+        if xi_old is None:
+            xi_old = self.rng.standard_normal(u.shape).astype(u.dtype)
+        _, _, logp_old = dist.sample(mu_old, log_std_old, xi_old, squash)
+        return logp_old, None
+
+    def _eta(self, entropy, mu_old, log_std_old, xi):
+        """η of the entropy constraint: constant, MORE's rule (Eq. 38) or GAC's (Eq. 39)."""
+        rule = self.config.eta_rule
+        if rule == "constant":
+            return self.eta_const
+        if rule == "more":
+            _, _, logp_old_own = dist.sample(mu_old, log_std_old, xi, self.config.squash)
+            return losses.eta_more(self.config.eta_gamma, -float(np.mean(logp_old_own)), self.e0)
+        return losses.eta_gac(self.config.eta_gamma, entropy, self.e0)
+
+    def _dual_update(self, name, value, grad, lr):
+        """Eq. 49 with the configured parameterisation and optimiser."""
+        param = self.config.dual_param
+        if name not in self._dual_opts:
+            return losses.dual_step(value, grad, lr, param)
+        opt = self._dual_opts[name]
+        opt.params[0] = np.log(value) if param == "log" else value
+        opt.step(np.array([grad]))
+        new = float(opt.params[0])
+        return float(np.exp(new)) if param == "log" else max(0.0, new)
+
+    # --- state for checkpoints -----------------------------------------------------------
+
+    def state(self):
+        """Every array and counter that defines the agent, as a flat dict of arrays."""
+        out = {
+            "actor": self.actor.flat, "old_actor": self.old_actor.flat,
+            "critic": self.critic.flat, "critic_target": self.critic_target.flat,
+            "duals": np.array([self.alpha, self.beta], dtype=np.float64),
+            "n_updates": np.array(self.n_updates, dtype=np.int64),
+        }
+        for prefix, opt in (("actor_opt", self.actor_opt), ("critic_opt", self.critic_opt),
+                            *((f"{k}_opt", o) for k, o in self._dual_opts.items())):
+            for key, value in opt.state().items():
+                out[f"{prefix}.{key}"] = value
+        for key, opt in self._dual_opts.items():
+            out[f"{key}_opt.params"] = opt.params
+        return out
+
+    def load_state(self, state):
+        """Restore from :meth:`state` (shapes are checked by the checkpoint loader)."""
+        for name in ("actor", "old_actor", "critic", "critic_target"):
+            getattr(self, name).flat[...] = state[name]
+        self.alpha, self.beta = (float(v) for v in state["duals"])
+        self.n_updates = int(state["n_updates"])
+        for prefix, opt in (("actor_opt", self.actor_opt), ("critic_opt", self.critic_opt),
+                            *((f"{k}_opt", o) for k, o in self._dual_opts.items())):
+            opt.load_state({k: state[f"{prefix}.{k}"] for k in ("m", "v", "t")})
+        for key, opt in self._dual_opts.items():
+            opt.params[...] = state[f"{key}_opt.params"]

@@ -1,0 +1,211 @@
+"""One documented configuration for the agent and the training loop (Hopper defaults).
+
+Every field carries a one-line docstring (the string under it); the command line reads
+those strings as its help text, so the documentation lives in one place. Values come from
+Table 1 of the paper and, where marked, from the authors' published code (REFERENCE.md).
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import inspect
+import math
+from dataclasses import dataclass, field
+
+VARIANTS = ("teac", "sac", "trust-region", "published-code")
+ETA_RULES = ("constant", "more", "gac")
+
+# Settings each variant implies. A variant is a preset: fields named here are set by it.
+VARIANT_PRESETS = {
+    "teac": {},
+    "sac": {"alpha_init": 0.0, "learn_alpha": False},
+    "trust-region": {"beta_init": 0.0, "learn_beta": False},
+    "published-code": {
+        "old_logp_source": "independent-sample",
+        "actor_old_term": False,
+        "dual_param": "log",
+        "dual_optimizer": "adam",
+    },
+}
+
+
+@dataclass
+class TEACConfig:
+    """All hyperparameters of one run. Build it with :func:`make_config`."""
+
+    # --- the algorithm -------------------------------------------------------------------
+    variant: str = "teac"
+    """Which algorithm: teac (the paper), sac, trust-region or published-code."""
+    gamma: float = 0.99
+    """Discount γ (Table 1)."""
+    tau: float = 0.005
+    """KL bound τ of the trust region, KL(π_θ‖π_θ̂) ≤ τ (Table 1)."""
+    eta: float | None = None
+    """Entropy bound η, H(π) ≥ η; None means −dim(A) (Table 1)."""
+    eta_rule: str = "constant"
+    """How η is set: constant, more (Eq. 38) or gac (Eq. 39)."""
+    eta_gamma: float = 0.99
+    """The entropy-reduction factor γ of the MORE and GAC rules (Eq. 38, 39)."""
+    alpha_init: float = 1.0
+    """Initial KL dual variable α (published code: 1.0)."""
+    beta_init: float = 1.0
+    """Initial entropy dual variable β (published code: 1.0)."""
+    learn_alpha: bool = True
+    """Learn α by Eq. 47 and 49; false keeps it fixed at alpha_init."""
+    learn_beta: bool = True
+    """Learn β by Eq. 48 and 49; false keeps it fixed at beta_init."""
+    dual_param: str = "direct"
+    """direct: step α, β and project onto [0, ∞) (Eq. 49); log: step log α, log β (published code)."""
+    dual_optimizer: str = "sgd"
+    """sgd: the plain gradient step of Eq. 49; adam: Adam on the duals."""
+    lr_alpha: float = 1e-4
+    """Learning rate ω_α of α (Table 1)."""
+    lr_beta: float = 1e-3
+    """Learning rate ω_β of β (Table 1)."""
+    old_logp_source: str = "same-action"
+    """same-action: log π_θ̂ at the action drawn from π_θ (paper); independent-sample: at a fresh sample of π_θ̂ (published code)."""
+    actor_old_term: bool = True
+    """Keep the −α log π_θ̂(ã|s) term in the actor loss (Eq. 45); the published code drops it."""
+    old_policy_refresh: int = 1
+    """θ̂ ← θ every this many updates; 1 is Algorithm 1, more is an extension not in the paper."""
+    squash: bool = True
+    """tanh-squash the Gaussian policy; false gives an unsquashed Gaussian."""
+    log_std_min: float = -20.0
+    """Lower clamp of the policy's log-std (published code)."""
+    log_std_max: float = 2.0
+    """Upper clamp of the policy's log-std (published code)."""
+    # --- networks and optimisation -------------------------------------------------------
+    hidden: tuple[int, ...] = (256, 256)
+    """Hidden layer widths of the actor and the critics (Table 1: two layers of 256)."""
+    lr_actor: float = 1e-3
+    """Adam learning rate of the actor (Table 1)."""
+    lr_critic: float = 1e-3
+    """Adam learning rate of the critics (Table 1)."""
+    kappa: float = 0.005
+    """Target smoothing κ of Eq. 43 (Table 1)."""
+    batch_size: int = 100
+    """Minibatch size N (Table 1)."""
+    dtype: str = "float32"
+    """Floating type of networks and buffer: float32 (speed) or float64 (gradient checks)."""
+    # --- the training loop (published code's schedule) -----------------------------------
+    env: str = "Hopper-v5"
+    """Gymnasium environment id (a Box action space), also module:EnvName-v0."""
+    total_steps: int = 100_000
+    """Environment steps to train for."""
+    seed: int = 0
+    """One seed for everything: environments, action sampling, networks, minibatches, noise."""
+    buffer_size: int = 1_000_000
+    """Replay buffer capacity (Table 1: 1e6)."""
+    start_steps: int = 10_000
+    """Uniform random actions for this many first steps (published code)."""
+    update_after: int = 1_000
+    """No updates before this many steps (published code)."""
+    update_every: int = 50
+    """Run the updates in blocks every this many steps (published code: 50)."""
+    updates_per_step: float = 1.0
+    """Update-to-data ratio: gradient steps per environment step (Table 1: 1)."""
+    eval_every: int = 4_000
+    """Evaluate every this many steps (published code)."""
+    eval_episodes: int = 10
+    """Deterministic episodes per evaluation (published code)."""
+    max_episode_steps: int = 1_000
+    """Episode cut (time limit; cut episodes bootstrap)."""
+    blas_threads: int = 1
+    """BLAS threads for the small matmuls (bench measures 1 against 2)."""
+
+    def resolved_eta(self, act_dim):
+        """η for the constant rule: the given value, or −dim(A)."""
+        return -float(act_dim) if self.eta is None else float(self.eta)
+
+    def to_dict(self):
+        d = dataclasses.asdict(self)
+        d["hidden"] = list(self.hidden)
+        return d
+
+
+def field_docs(cls=TEACConfig):
+    """The docstring under each field of a dataclass, read from its source."""
+    tree = ast.parse(inspect.getsource(cls))
+    body = tree.body[0].body
+    docs = {}
+    for node, nxt in zip(body, body[1:], strict=False):
+        if (isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr)
+                and isinstance(nxt.value, ast.Constant) and isinstance(nxt.value.value, str)):
+            docs[node.target.id] = nxt.value.value.strip()
+    return docs
+
+
+def make_config(variant="teac", **overrides):
+    """A validated config: the variant's preset, then the explicit overrides."""
+    if variant not in VARIANTS:
+        raise ValueError(f"unknown variant {variant!r}; choose from {', '.join(VARIANTS)}")
+    values = {**VARIANT_PRESETS[variant], **overrides, "variant": variant}
+    names = {f.name for f in dataclasses.fields(TEACConfig)}
+    unknown = set(values) - names
+    if unknown:
+        raise ValueError(f"unknown config fields: {', '.join(sorted(unknown))}")
+    if "hidden" in values:
+        values["hidden"] = tuple(int(h) for h in values["hidden"])
+    config = TEACConfig(**values)
+    validate(config)
+    return config
+
+
+def from_dict(d):
+    """Rebuild a config saved by ``to_dict`` (checkpoints, config.json)."""
+    d = dict(d)
+    variant = d.pop("variant", "teac")
+    return make_config(variant, **d)
+
+
+def _positive(config, *names):
+    for name in names:
+        value = getattr(config, name)
+        if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+
+
+def validate(config):
+    """Reject impossible hyperparameters with a message that names the field."""
+    _positive(config, "tau", "lr_actor", "lr_critic", "lr_alpha", "lr_beta", "batch_size",
+              "buffer_size", "total_steps", "update_every", "eval_every", "eval_episodes",
+              "max_episode_steps", "updates_per_step", "old_policy_refresh", "blas_threads")
+    if not 0.0 <= config.gamma < 1.0:
+        raise ValueError(f"gamma must be in [0, 1), got {config.gamma}")
+    if not 0.0 < config.kappa <= 1.0:
+        raise ValueError(f"kappa must be in (0, 1], got {config.kappa}")
+    if not 0.0 < config.eta_gamma <= 1.0:
+        raise ValueError(f"eta_gamma must be in (0, 1], got {config.eta_gamma}")
+    for name in ("alpha_init", "beta_init"):
+        value = getattr(config, name)
+        if not (math.isfinite(value) and value >= 0):
+            raise ValueError(f"{name} must be finite and >= 0 (a Lagrange multiplier), got {value}")
+    if config.dual_param == "log":
+        for name, learn in (("alpha_init", config.learn_alpha), ("beta_init", config.learn_beta)):
+            if learn and getattr(config, name) <= 0:
+                raise ValueError(f"{name} must be > 0 when learned as a logarithm")
+    choices = {"eta_rule": ETA_RULES, "dual_param": ("direct", "log"),
+               "dual_optimizer": ("sgd", "adam"), "dtype": ("float32", "float64"),
+               "old_logp_source": ("same-action", "independent-sample")}
+    for name, allowed in choices.items():
+        if getattr(config, name) not in allowed:
+            raise ValueError(f"{name} must be one of {allowed}, got {getattr(config, name)!r}")
+    if config.log_std_min >= config.log_std_max:
+        raise ValueError("log_std_min must be below log_std_max")
+    if not config.hidden or any(h <= 0 for h in config.hidden):
+        raise ValueError(f"hidden must be positive widths, got {config.hidden}")
+    if config.batch_size > config.buffer_size:
+        raise ValueError(f"batch_size ({config.batch_size}) cannot exceed buffer_size "
+                         f"({config.buffer_size})")
+    if config.batch_size > config.update_after:
+        raise ValueError(f"batch_size ({config.batch_size}) exceeds update_after "
+                         f"({config.update_after}): the first update would sample from a buffer "
+                         "smaller than the batch")
+    if config.start_steps < 0 or config.update_after < 0:
+        raise ValueError("start_steps and update_after must be >= 0")
+    return config
+
+
+__all__ = ["TEACConfig", "make_config", "from_dict", "validate", "field_docs", "VARIANTS",
+           "field"]
