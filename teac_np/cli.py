@@ -1,0 +1,155 @@
+"""The ``teac-np`` command line: train, eval, plot, bench, gradcheck.
+
+Every field of :class:`teac_np.config.TEACConfig` is a ``train`` flag, with the field's
+docstring as its help and its default shown; flags left out take the variant's preset or
+the documented default.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import typing
+
+from .config import VARIANTS, TEACConfig, field_docs, make_config
+
+# Short names for the most used fields (the long, field-named flag works too).
+ALIASES = {"total_steps": ["--steps"]}
+
+
+def _add_config_flags(parser):
+    docs = field_docs(TEACConfig)
+    hints = typing.get_type_hints(TEACConfig)
+    for f in dataclasses.fields(TEACConfig):
+        if f.name == "variant":
+            continue
+        flag = "--" + f.name.replace("_", "-")
+        names = [flag, *ALIASES.get(f.name, [])]
+        help_text = f"{docs.get(f.name, '')} (default: {f.default})"
+        hint = hints[f.name]
+        if hint is bool:
+            parser.add_argument(*names, dest=f.name, action=argparse.BooleanOptionalAction,
+                                default=None, help=help_text)
+        elif f.name == "hidden":
+            parser.add_argument(*names, dest=f.name, type=int, nargs="+", default=None,
+                                metavar="WIDTH", help=help_text)
+        else:
+            kind = {int: int, float: float, str: str}.get(hint, float)
+            if f.name == "eta":
+                kind = float
+            parser.add_argument(*names, dest=f.name, type=kind, default=None, help=help_text)
+
+
+def build_parser():
+    parser = argparse.ArgumentParser(prog="teac-np", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    train = sub.add_parser("train", help="train an agent (or --resume a run)",
+                           formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    train.add_argument("--out", help="run directory (config.json, progress.csv, checkpoint.npz)")
+    train.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR")
+    train.add_argument("--variant", choices=VARIANTS, default=None,
+                       help="teac (paper), sac (α ≡ 0), trust-region (β ≡ 0), published-code")
+    train.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_config_flags(train)
+
+    ev = sub.add_parser("eval", help="evaluate a checkpoint with the deterministic policy")
+    ev.add_argument("checkpoint")
+    ev.add_argument("--episodes", type=int, default=10)
+    ev.add_argument("--seed", type=int, default=12345, help="seed of the evaluation environment")
+    ev.add_argument("--video", metavar="PATH", help="record the first episode (.mp4 or .gif)")
+
+    plot = sub.add_parser("plot", help="learning curves (Figure 1 style) and diagnostics")
+    plot.add_argument("runs", nargs="+", metavar="RUN_DIR")
+    plot.add_argument("--out", required=True, metavar="FIG.png")
+    plot.add_argument("--diagnostics-out", metavar="DIAG.png",
+                      help="diagnostics figure (default: FIG_diagnostics.png)")
+
+    bench = sub.add_parser("bench", help="speed benchmark (env-steps/s, phases, peers)")
+    bench.add_argument("bench_args", nargs=argparse.REMAINDER,
+                       help="passed on to python -m teac_np.bench (see its --help)")
+
+    sub.add_parser("gradcheck", help="print the gradient-check report")
+    return parser
+
+
+def _config_from_args(args):
+    overrides = {f.name: getattr(args, f.name) for f in dataclasses.fields(TEACConfig)
+                 if f.name != "variant" and getattr(args, f.name, None) is not None}
+    return make_config(args.variant or "teac", **overrides)
+
+
+def cmd_train(args):
+    from . import train as training
+
+    if args.resume:
+        given = [f.name for f in dataclasses.fields(TEACConfig) if f.name not in ("variant",
+                 "total_steps") and getattr(args, f.name, None) is not None]
+        if given or args.variant:
+            raise ValueError("--resume continues a run with its saved config; only --steps "
+                             f"may change (got {', '.join(given or ['--variant'])})")
+        trainer = training.resume(args.resume, args.total_steps)
+    else:
+        if not args.out:
+            raise ValueError("train needs --out RUN_DIR (or --resume RUN_DIR)")
+        config = _config_from_args(args)
+        return _report_run(training.train(config, args.out, progress=not args.no_progress))
+    return _report_run(trainer.run(progress=not args.no_progress))
+
+
+def _report_run(trainer):
+    print(f"stopped at step {trainer.t} of {trainer.config.total_steps}; "
+          f"last evaluation return {trainer.last_eval:.1f}; run in {trainer.out}")
+    return 0
+
+
+def cmd_eval(args):
+    from .evaluate import evaluate_checkpoint
+
+    mean, std, returns, note = evaluate_checkpoint(args.checkpoint, args.episodes, args.seed,
+                                                   args.video)
+    print(f"return over {len(returns)} episodes: mean {mean:.1f}, std {std:.1f}")
+    if note:
+        print(note)
+    return 0
+
+
+def cmd_plot(args):
+    from .plotting import plot_runs
+
+    curve, diag = plot_runs(args.runs, args.out, args.diagnostics_out)
+    print(f"wrote {curve} and {diag}")
+    return 0
+
+
+def cmd_bench(args):
+    from . import bench
+
+    return bench.main(args.bench_args)
+
+
+def cmd_gradcheck(args):
+    from . import gradcheck
+
+    return gradcheck.main([])
+
+
+def main(argv=None):
+    from .checkpoint import CheckpointError
+    from .envs import EnvError
+    from .train import TrainingError
+
+    args = build_parser().parse_args(argv)
+    handler = {"train": cmd_train, "eval": cmd_eval, "plot": cmd_plot, "bench": cmd_bench,
+               "gradcheck": cmd_gradcheck}[args.command]
+    try:
+        return handler(args)
+    except (ValueError, EnvError, CheckpointError, TrainingError, FileExistsError,
+            FileNotFoundError) as exc:
+        print(f"teac-np {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

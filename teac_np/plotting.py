@@ -1,0 +1,118 @@
+"""Figures from run directories: learning curves (the paper's Figure 1 style) and diagnostics.
+
+Runs are grouped by variant (read from each ``config.json``); a group's curve is the mean
+over its seeds with the min–max range shaded, at the evaluation steps all its runs share.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+
+
+def read_progress(run_dir):
+    """``progress.csv`` of a run as a dict of float arrays, one per column."""
+    path = Path(run_dir) / "progress.csv"
+    if not path.exists():
+        raise FileNotFoundError(f"{run_dir} has no progress.csv (no evaluation yet?)")
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows:
+        raise ValueError(f"{path} has no rows")
+    return {key: np.array([float(r[key]) for r in rows]) for key in rows[0]}
+
+
+def read_config(run_dir):
+    path = Path(run_dir) / "config.json"
+    return json.loads(path.read_text())["config"] if path.exists() else {}
+
+
+def group_runs(run_dirs):
+    """variant -> list of (run_dir, progress, config)."""
+    groups = {}
+    for run in run_dirs:
+        config = read_config(run)
+        groups.setdefault(config.get("variant", "unknown"), []).append(
+            (run, read_progress(run), config))
+    return groups
+
+
+def aligned(runs, column):
+    """Steps shared by all runs and the (runs, steps) matrix of ``column`` at those steps."""
+    common = set(runs[0][1]["step"].tolist())
+    for _, prog, _ in runs[1:]:
+        common &= set(prog["step"].tolist())
+    steps = np.array(sorted(common))
+    values = []
+    for _, prog, _ in runs:
+        index = {s: i for i, s in enumerate(prog["step"].tolist())}
+        values.append([prog[column][index[s]] for s in steps])
+    return steps, np.array(values)
+
+
+def _band(ax, steps, values, label, color=None, log=False):
+    mean = values.mean(axis=0)
+    line, = ax.plot(steps, mean, label=f"{label} (n={len(values)})", color=color)
+    ax.fill_between(steps, values.min(axis=0), values.max(axis=0), alpha=0.2,
+                    color=line.get_color())
+    if log:
+        ax.set_yscale("log")
+    return line
+
+
+def plot_runs(run_dirs, out, diagnostics_out=None):
+    """Write the learning-curve figure to ``out`` and the diagnostics figure beside it."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    groups = group_runs(run_dirs)
+    out = Path(out)
+    diagnostics_out = Path(diagnostics_out or out.with_name(out.stem + "_diagnostics.png"))
+    env = next(iter(groups.values()))[0][2].get("env", "")
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    for variant, runs in groups.items():
+        steps, values = aligned(runs, "eval_return_mean")
+        _band(ax, steps, values, variant)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("average evaluation return")
+    ax.set_title(f"{env}: mean over seeds, min–max shaded")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+
+    fig, axes = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
+    panels = [("alpha", "α (KL dual)", False), ("beta", "β (entropy dual)", False),
+              ("kl_exact", "exact KL(π_θ‖π_θ̂) vs τ", True), ("entropy", "entropy estimate vs η",
+                                                              False)]
+    for ax, (column, title, log) in zip(axes.flat, panels, strict=True):
+        for variant, runs in groups.items():
+            steps, values = aligned(runs, column)
+            finite = np.all(np.isfinite(values), axis=0)
+            if log:
+                values = np.maximum(values, 1e-12)
+            line = _band(ax, steps[finite], values[:, finite], variant, log=log)
+            if column == "kl_exact":
+                tau = runs[0][2].get("tau")
+                if tau is not None:
+                    ax.axhline(tau, ls="--", color=line.get_color(), lw=1)
+            if column == "entropy":
+                _, eta = aligned(runs, "eta")
+                ax.plot(steps, eta.mean(axis=0), ls="--", color=line.get_color(), lw=1)
+        ax.set_title(title + (" (dashed: bound)" if column in ("kl_exact", "entropy") else ""))
+        ax.grid(alpha=0.3)
+    for ax in axes[1]:
+        ax.set_xlabel("environment steps")
+    axes[0, 0].legend()
+    fig.suptitle(f"{env}: TEAC diagnostics, averaged over the updates before each evaluation")
+    fig.tight_layout()
+    fig.savefig(diagnostics_out, dpi=120)
+    plt.close(fig)
+    return out, diagnostics_out
