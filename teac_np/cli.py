@@ -35,9 +35,8 @@ def _add_config_flags(parser):
             parser.add_argument(*names, dest=f.name, type=int, nargs="+", default=None,
                                 metavar="WIDTH", help=help_text)
         else:
-            kind = {int: int, float: float, str: str}.get(hint, float)
-            if f.name == "eta":
-                kind = float
+            kinds = [t for t in typing.get_args(hint) if t is not type(None)] or [hint]
+            kind = {int: int, float: float, str: str}[kinds[0]]
             parser.add_argument(*names, dest=f.name, type=kind, default=None, help=help_text)
 
 
@@ -45,8 +44,7 @@ def build_parser():
     parser = argparse.ArgumentParser(prog="teac-np", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
 
-    train = sub.add_parser("train", help="train an agent (or --resume a run)",
-                           formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    train = sub.add_parser("train", help="train an agent (or --resume a run)")
     train.add_argument("--out", help="run directory (config.json, progress.csv, checkpoint.npz)")
     train.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR")
     train.add_argument("--variant", choices=VARIANTS, default=None,

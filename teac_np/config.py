@@ -109,8 +109,8 @@ class TEACConfig:
     """Evaluate every this many steps (published code)."""
     eval_episodes: int = 10
     """Deterministic episodes per evaluation (published code)."""
-    max_episode_steps: int = 1_000
-    """Episode cut (time limit; cut episodes bootstrap)."""
+    max_episode_steps: int | None = None
+    """Episode cut (cut episodes bootstrap); None: the env's own limit (Hopper-v5: 1,000, as published)."""
     blas_threads: int = 1
     """BLAS threads for the small matmuls (bench measures 1 against 2)."""
 
@@ -170,7 +170,9 @@ def validate(config):
     """Reject impossible hyperparameters with a message that names the field."""
     _positive(config, "tau", "lr_actor", "lr_critic", "lr_alpha", "lr_beta", "batch_size",
               "buffer_size", "total_steps", "update_every", "eval_every", "eval_episodes",
-              "max_episode_steps", "updates_per_step", "old_policy_refresh", "blas_threads")
+              "updates_per_step", "old_policy_refresh", "blas_threads")
+    if config.max_episode_steps is not None:
+        _positive(config, "max_episode_steps")
     if not 0.0 <= config.gamma < 1.0:
         raise ValueError(f"gamma must be in [0, 1), got {config.gamma}")
     if not 0.0 < config.kappa <= 1.0:
