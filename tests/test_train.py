@@ -1,0 +1,211 @@
+"""The training loop on real MuJoCo (Hopper-v5): run files, exact resume, seeding, NaN stops.
+
+Every run here is the tiny run of ``helpers_train`` (under a second each).
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+
+import numpy as np
+import pytest
+from helpers_train import (
+    TINY,
+    assert_same_state,
+    progress_numbers,
+    progress_rows,
+    run_tiny,
+    tiny_config,
+)
+
+from teac_np import __version__, checkpoint, train
+from teac_np.envs import EnvError
+from teac_np.train import CSV_COLUMNS, Trainer, TrainingError
+
+
+def test_smoke_run_writes_config_progress_and_checkpoint(tmp_path):
+    trainer = run_tiny(tmp_path)
+    saved = json.loads((tmp_path / "config.json").read_text())
+    assert saved["teac_np_version"] == __version__
+    assert saved["config"] == trainer.config.to_dict()
+    assert saved["config"]["eta"] is None and saved["config"]["gamma"] == 0.99  # resolved
+    rows = progress_rows(tmp_path)
+    assert tuple(rows[0]) == CSV_COLUMNS
+    assert [int(r["step"]) for r in rows] == [300, 600]
+    assert [int(r["updates"]) for r in rows] == [150, 450]
+    assert all(np.isfinite(float(r["critic_loss"])) for r in rows)
+    arrays, meta = checkpoint.load(tmp_path / "checkpoint.npz")
+    assert int(arrays["loop.counters"][0]) == 600
+    assert meta["env"] == "Hopper-v5" and meta["obs_dim"] == 11 and meta["act_dim"] == 3
+    assert meta["exact_episode"] is True
+    assert not (tmp_path / "checkpoint.npz.tmp").exists()
+
+
+def _raise_sigint_after(trainer, k):
+    """Press Ctrl-C (a real SIGINT to this process) right after environment step ``k``."""
+    step = trainer._env_step
+
+    def wrapped():
+        step()
+        if trainer.t + 1 == k:
+            assert signal.getsignal(signal.SIGINT) == trainer._on_sigint
+            signal.raise_signal(signal.SIGINT)
+            assert trainer._stop
+
+    trainer._env_step = wrapped
+
+
+RESUME_CASES = {
+    # name: (total_steps of the first half, Ctrl-C after this step or None, config overrides)
+    "eval-boundary": (300, None, {}),
+    "mid-episode": (450, None, {}),
+    "ctrl-c": (600, 410, {}),
+    "eval-between-update-blocks": (420, None, {"update_every": 100, "eval_every": 150}),
+}
+
+
+@pytest.mark.parametrize("case", list(RESUME_CASES))
+def test_resume_is_bit_exact(tmp_path, case):
+    """N steps straight == N/2 steps, save, resume, N/2 more: every array and CSV number."""
+    first, ctrl_c, overrides = RESUME_CASES[case]
+    straight = run_tiny(tmp_path / "straight", **overrides)
+    half = Trainer(tiny_config(**{**overrides, "total_steps": first}), tmp_path / "split")
+    if ctrl_c is not None:
+        _raise_sigint_after(half, ctrl_c)
+    half.run(progress=False)
+    stop = ctrl_c or first
+    assert half.t == stop
+    if stop % TINY["eval_every"]:
+        assert half.ep_len > 0, "the stop should land inside an episode"
+    _, meta = checkpoint.load(tmp_path / "split" / "checkpoint.npz")
+    assert meta["exact_episode"] is True
+
+    resumed = train.resume(tmp_path / "split", total_steps=TINY["total_steps"])
+    assert resumed.t == stop
+    resumed.run(progress=False)
+    assert resumed.t == straight.t == TINY["total_steps"]
+    assert_same_state(straight, resumed)
+    a, b = progress_numbers(tmp_path / "straight"), progress_numbers(tmp_path / "split")
+    assert a.shape == b.shape
+    mismatch = np.argwhere(~((a == b) | (np.isnan(a) & np.isnan(b))))
+    names = [c for c in CSV_COLUMNS if c != "wall_time"]
+    assert mismatch.size == 0, (f"progress.csv differs at (row, column) "
+                                f"{[(int(i), names[j]) for i, j in mismatch]}")
+
+
+def test_same_seed_same_numbers_other_seed_differs(tmp_path):
+    run_tiny(tmp_path / "a", seed=3)
+    run_tiny(tmp_path / "b", seed=3)
+    run_tiny(tmp_path / "c", seed=4)
+    a, b, c = (progress_numbers(tmp_path / name) for name in "abc")
+    np.testing.assert_array_equal(a, b)
+    assert a.shape == c.shape
+    assert not np.array_equal(a[:, 1:], c[:, 1:])  # column 0 is the step
+
+
+def _poison_updates(trainer, after, poison):
+    """Call ``poison(info)`` on every update once ``n_updates`` exceeds ``after``."""
+    update = trainer.agent.update
+
+    def wrapped(batch):
+        info = update(batch)
+        return poison(info) if trainer.agent.n_updates > after else info
+
+    trainer.agent.update = wrapped
+
+
+def _assert_last_good_checkpoint(run_dir, step=300, updates=150):
+    arrays, _ = checkpoint.load(run_dir / "checkpoint.npz")
+    assert int(arrays["loop.counters"][0]) == step
+    assert [int(r["step"]) for r in progress_rows(run_dir)] == [step]
+    resumed = train.resume(run_dir)
+    assert (resumed.t, resumed.agent.n_updates) == (step, updates)
+    assert np.all(np.isfinite(resumed.agent.critic.flat))
+    resumed.run(progress=False)
+    assert resumed.t == TINY["total_steps"]
+
+
+def test_nan_loss_stops_with_training_error_naming_quantity_and_step(tmp_path):
+    trainer = Trainer(tiny_config(), tmp_path)
+    # Updates 1-150 happen by the evaluation at step 300; update 151 is in the block at 350.
+    _poison_updates(trainer, 150, lambda info: {**info, "critic_loss": float("nan")})
+    with pytest.raises(TrainingError, match=r"critic_loss became nan at step 350 \(update 151\)"):
+        trainer.run(progress=False)
+    _assert_last_good_checkpoint(tmp_path)
+
+
+def test_nan_in_parameters_stops_with_training_error(tmp_path):
+    trainer = Trainer(tiny_config(), tmp_path)
+
+    def corrupt_on_last_update_of_block(info):
+        if trainer.agent.n_updates == 200:  # the 50th update of the block at step 350
+            trainer.agent.critic.flat[0] = np.nan
+        return info
+
+    _poison_updates(trainer, 150, corrupt_on_last_update_of_block)
+    with pytest.raises(TrainingError, match=r"critic parameters hold NaN or inf at step 350"):
+        trainer.run(progress=False)
+    _assert_last_good_checkpoint(tmp_path)
+
+
+def _record_steps(env, log):
+    step = env.step
+
+    def wrapped(action):
+        out = step(action)
+        log.append((out[0].copy(), bool(out[2]), bool(out[3])))
+        return out
+
+    env.step = wrapped
+
+
+def test_eq41_time_limit_cuts_bootstrap_and_terminations_do_not(tmp_path):
+    """The buffer's d is ``terminated``: a time-limit cut keeps (1 − d) = 1 in Eq. 41."""
+    trainer = Trainer(tiny_config(max_episode_steps=20), tmp_path)
+    log = []
+    _record_steps(trainer.env, log)
+    trainer.run(progress=False)
+    n = TINY["total_steps"]
+    assert len(log) == n == trainer.buffer.size
+    obs2 = np.array([o for o, _, _ in log], dtype=np.float32)
+    terminated = np.array([t for _, t, _ in log])
+    cut = np.array([tr and not t for _, t, tr in log])
+    assert terminated.sum() > 0 and cut.sum() > 0, "need both kinds of episode end"
+    done = trainer.buffer.done[:n]
+    np.testing.assert_array_equal(done[terminated], 1.0)
+    np.testing.assert_array_equal(done[cut], 0.0)
+    np.testing.assert_array_equal(done, terminated.astype(np.float32))
+    # s' of the last transition is the real last observation, not the next episode's start.
+    np.testing.assert_array_equal(trainer.buffer.next_obs[:n], obs2)
+    ends = np.flatnonzero(terminated | cut)[:-1]
+    assert not np.array_equal(trainer.buffer.obs[ends + 1], obs2[ends])
+
+
+def test_pendulum_trains_and_resume_restarts_the_episode(tmp_path):
+    """Not MuJoCo: no simulator state is saved, so the episode in progress restarts."""
+    half = run_tiny(tmp_path, env="Pendulum-v1", total_steps=450)
+    assert half.ep_len == 50  # Pendulum's episodes are 200 steps: the stop is mid-episode
+    _, meta = checkpoint.load(tmp_path / "checkpoint.npz")
+    assert meta["exact_episode"] is False and meta["obs_dim"] == 3
+    resumed = train.resume(tmp_path, total_steps=600)
+    assert (resumed.t, resumed.ep_len, resumed.ep_return) == (450, 0, 0.0)
+    resumed.run(progress=False)
+    assert resumed.t == 600
+    assert [int(r["step"]) for r in progress_rows(tmp_path)] == [300, 600]
+
+
+@pytest.mark.parametrize("env_id, message", [
+    ("NoSuchEnv-v0", "cannot make environment 'NoSuchEnv-v0'"),
+    ("CartPole-v1", r"Discrete action space; TEAC needs a continuous \(Box\) action space"),
+])
+def test_unusable_environment_is_refused_before_any_file(tmp_path, env_id, message):
+    with pytest.raises(EnvError, match=message):
+        train.train(tiny_config(env=env_id), tmp_path / "run", progress=False)
+    assert not (tmp_path / "run").exists()
+
+
+def test_train_refuses_a_directory_holding_a_run(tmp_path):
+    run_tiny(tmp_path, total_steps=300)
+    with pytest.raises(FileExistsError, match="--resume"):
+        train.train(tiny_config(), tmp_path, progress=False)
