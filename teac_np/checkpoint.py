@@ -36,11 +36,15 @@ def save(path, arrays, meta):
         if value.dtype == object:
             raise TypeError(f"checkpoint array {key!r} has dtype object")
         payload[key] = value
-    with open(tmp, "wb") as fh:
-        np.savez(fh, **payload)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **payload)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def load(path):
@@ -48,10 +52,20 @@ def load(path):
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"no checkpoint at {path}")
+    with open(path, "rb") as fh:
+        magic = fh.read(4)
+    if magic[:1] == b"\x80":
+        raise CheckpointError(f"{path} holds pickled data, which is never loaded")
+    if magic != b"PK\x03\x04":
+        raise CheckpointError(f"{path} is not an .npz archive (truncated or corrupt); nothing "
+                              "in it was loaded")
     try:
         with np.load(path, allow_pickle=False) as archive:
             arrays = {key: archive[key] for key in archive.files}
     except ValueError as exc:  # numpy refuses object arrays / pickles without allow_pickle
+        if "pickle" not in str(exc).lower() and "object" not in str(exc).lower():
+            raise CheckpointError(f"{path} is not a readable checkpoint (truncated or corrupt): "
+                                  f"{exc}") from exc
         raise CheckpointError(f"{path} holds pickled or object data, which is never loaded: "
                               f"{exc}") from exc
     except (OSError, zipfile.BadZipFile, EOFError) as exc:

@@ -277,7 +277,13 @@ def resume(run_dir, total_steps=None):
     except (KeyError, TypeError, ValueError) as exc:
         raise checkpoint.CheckpointError(f"{path} has an invalid config: {exc}") from exc
     trainer = Trainer(config, run_dir)
+    dims = (meta.get("obs_dim"), meta.get("act_dim"))
+    if dims != (trainer.agent.obs_dim, trainer.agent.act_dim):
+        raise checkpoint.CheckpointError(
+            f"{path} was written for observation/action dimensions {dims}, but {config.env} has "
+            f"{(trainer.agent.obs_dim, trainer.agent.act_dim)}")
     trainer.load(arrays, str(path))
+    trainer.last_info = {k: float(v) for k, v in dict(meta.get("last_info", {})).items()}
     return trainer
 
 
