@@ -74,6 +74,7 @@ def check_grad(name, f, x, analytic, tol=1e-6, h=1e-6):
     analytic = np.asarray(analytic, dtype=np.float64).reshape(x.shape)
     err = relative_error(analytic, numeric)
     worst = np.unravel_index(int(np.argmax(err)), err.shape) if err.size else ()
+    worst = tuple(int(i) for i in worst)
     return CheckResult(name, tuple(x.shape), float(err.max(initial=0.0)), tuple(worst), tol)
 
 

@@ -57,12 +57,12 @@ def _relu_safe_mlp(sizes, rng, ensemble=None, activation="relu"):
 
 
 def _safe_input(net, rng, batch, in_dim):
-    for _ in range(200):
+    for _ in range(500):
         x = rng.standard_normal((batch, in_dim))
         h, ok = x, True
         for i in range(net.n_layers - 1):
             h = h @ net.params[f"W{i}"] + net.params[f"b{i}"]
-            ok &= bool(np.all(np.abs(h) > 0.05))
+            ok &= bool(np.all(np.abs(h) > 0.02))
             h = np.maximum(h, 0)
         if ok:
             return x
@@ -89,7 +89,10 @@ def check_mlp(rng):
 
 def check_twin_q(rng):
     q = nn.TwinQ(5, 3, (7, 6), rng, dtype=F64)
-    s, a = rng.standard_normal((4, 5)), rng.standard_normal((4, 3))
+    for i in range(q.net.n_layers):
+        q.params[f"b{i}"][...] += 0.3 * rng.choice([-1.0, 1.0], size=q.params[f"b{i}"].shape)
+    x = _safe_input(q.net, rng, 4, 8)
+    s, a = x[:, :5].copy(), x[:, 5:].copy()
     g = rng.standard_normal((2, 4))
     _, cache = q.forward(s, a)
     _, d_a, grads = q.backward(g, cache)
