@@ -1,12 +1,14 @@
-"""Peer throughput for ``teac-np bench``: Stable-Baselines3 SAC (PyTorch) and SBX SAC (JAX).
+"""What ``teac-np bench`` compares teac-np with: the machine's matmul ceiling, and SAC in
+Stable-Baselines3 (PyTorch) and SBX (JAX) at the same settings.
 
-Run as ``python -m teac_np.bench_peers --peer sb3 --threads 1 --steps 2000``: one peer per
-process, so thread settings and framework imports cannot leak into teac-np's timing or into
-each other. The settings are teac-np's (Table 1): Hopper-v5, batch 100, two hidden layers of
-256 for the actor and both critics, one gradient step per environment step, a 1e6 buffer,
-learned temperature. The clock starts ``warmup`` training steps after ``learning_starts``
-(JAX compiles its update on the first call) and stops when ``learn`` ends. The last line
-printed is one JSON object that the parent (``teac_np.bench``) parses.
+The ceiling counts one update's matmul FLOPs from the layer shapes and divides this machine's
+float32 rate on a 100x256 @ 256x256 product by it. Each peer runs in its own process
+(``python -m teac_np.bench_peers --peer sb3 --threads 1 --steps 2000``) so thread settings
+and framework imports cannot leak into teac-np's timing or into each other. The settings are
+teac-np's (Table 1): Hopper-v5, batch 100, two hidden layers of 256 for the actor and both
+critics, one gradient step per environment step, a 1e6 buffer, learned temperature. The
+clock starts ``warmup`` training steps after ``learning_starts`` (JAX compiles its update on
+the first call) and stops when ``learn`` ends. The child's last line is one JSON object.
 """
 
 from __future__ import annotations
@@ -14,8 +16,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
 import sys
 import time
+
+import numpy as np
 
 PEERS = {"sb3": "stable_baselines3", "sbx": "sbx"}
 INSTALL_HINT = 'pip install -e ".[bench]"'
@@ -41,7 +46,7 @@ def _set_threads(peer, threads):
         flags = os.environ.get("XLA_FLAGS", "")
         os.environ["XLA_FLAGS"] = f"{flags} --xla_cpu_multi_thread_eigen=false".strip()
         return "XLA_FLAGS=--xla_cpu_multi_thread_eigen=false"
-    return "XLA default (all cores)"
+    return f"XLA's default thread pool ({os.cpu_count()} cores)"
 
 
 def _make_model(peer, env, learning_starts, seed):
@@ -69,6 +74,14 @@ def _param_counts(peer, model):
         return int(sum(leaf.size for leaf in jax.tree_util.tree_leaves(tree)))
 
     return size(model.policy.actor_state.params), size(model.policy.qf_state.params)
+
+
+def _settings(model):
+    """The settings that decide the work per step, read back from the built model."""
+    freq, ent = model.train_freq, model.ent_coef
+    return {"batch_size": model.batch_size, "buffer_size": model.buffer_size,
+            "train_freq": getattr(freq, "frequency", freq), "gradient_steps": model.gradient_steps,
+            "ent_coef": ent if isinstance(ent, str) else type(ent).__name__}
 
 
 def _clock_callback(start_step):
@@ -112,6 +125,7 @@ def run_peer(peer, threads, steps, learning_starts=1000, warmup=300, seed=0):
         "steps_per_s": timed_steps / seconds, "total_wall_s": total_wall,
         "learning_starts": learning_starts, "warmup": warmup,
         "actor_params": actor_params, "critic_params": critic_params,
+        "settings": _settings(model),
     }
 
 
@@ -120,6 +134,130 @@ def _version(peer):
 
     dist = {"sb3": ("stable-baselines3", "torch"), "sbx": ("sbx-rl", "jax")}[peer]
     return ", ".join(f"{d} {md.version(d)}" for d in dist)
+
+
+def run_in_subprocess(peer, threads, steps, seed=0, timeout=900, extra=()):
+    """Run one peer in a fresh interpreter; its JSON result, or ``{"error": ...}``.
+
+    ``extra`` adds command-line options of this module (``--learning-starts``, ``--warmup``).
+    """
+    missing = missing_modules(peer)
+    if missing:
+        return {"peer": peer, "threads": threads, "missing": missing}
+    cmd = [sys.executable, "-m", "teac_np.bench_peers", "--peer", peer, "--threads",
+           str(threads), "--steps", str(steps), "--seed", str(seed), *extra]
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=False)
+    except subprocess.TimeoutExpired:
+        return {"peer": peer, "threads": threads, "error": f"timed out after {timeout} s"}
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
+    if proc.returncode != 0 or not lines:
+        tail = " | ".join(proc.stderr.strip().splitlines()[-3:])
+        return {"peer": peer, "threads": threads, "error": f"exit {proc.returncode}: {tail}"}
+    return json.loads(lines[-1])
+
+
+# --- the FLOP ceiling ------------------------------------------------------------
+
+
+def _macs(sizes):
+    """Multiply-accumulates of one row through an MLP with these layer widths."""
+    return sum(i * o for i, o in zip(sizes[:-1], sizes[1:], strict=True))
+
+
+def update_flops(obs_dim, act_dim, hidden, n, n_critics=2):
+    """Matmul FLOPs of one update (2·rows·in·out a product), by the pass that runs them.
+
+    Backward passes count only the products the update needs: d_W of every layer and d_x of
+    every layer but the first (the input is data), except the critics' input-only pass of
+    Eq. 13, which needs d_x down to the action columns of the first layer.
+    """
+    actor_sizes = (obs_dim, *hidden, 2 * act_dim)
+    critic_sizes = (obs_dim + act_dim, *hidden, 1)
+    actor, critic = _macs(actor_sizes), n_critics * _macs(critic_sizes)
+    first_actor = actor_sizes[0] * actor_sizes[1]
+    first_critic = n_critics * critic_sizes[0] * critic_sizes[1]
+    return {
+        "actor forward, 2N rows": 2 * (2 * n) * actor,
+        "old actor forward, 2N rows": 2 * (2 * n) * actor,
+        "actor backward d_W + d_x, N rows": 2 * n * (2 * actor - first_actor),
+        "target critics forward, N rows": 2 * n * critic,
+        "critics forward x2, N rows": 2 * 2 * n * critic,
+        "critics backward d_W + d_x, N rows": 2 * n * (2 * critic - first_critic),
+        "critics backward d_x to a only, N rows":
+            2 * n * (critic - first_critic + n_critics * act_dim * hidden[0]),
+    }
+
+
+def matmul_gflops(rows=100, inner=256, cols=256, repeats=200, trials=5):
+    """Best float32 rate of ``(rows, inner) @ (inner, cols)`` in GFLOP/s."""
+    rng = np.random.default_rng(0)
+    x = rng.standard_normal((rows, inner)).astype(np.float32)
+    w = rng.standard_normal((inner, cols)).astype(np.float32)
+    out = np.empty((rows, cols), dtype=np.float32)
+    best = np.inf
+    for _ in range(trials):
+        t0 = time.perf_counter()
+        for _ in range(repeats):
+            np.matmul(x, w, out=out)
+        best = min(best, (time.perf_counter() - t0) / repeats)
+    return 2.0 * rows * inner * cols / best / 1e9
+
+
+def print_ceiling(results, obs_dim, act_dim, config):
+    """Section 3 of ``teac-np bench``: FLOPs per update, the matmul rate, the ceiling."""
+    flops = update_flops(obs_dim, act_dim, config.hidden, config.batch_size)
+    total = sum(flops.values())
+    print("\n3. FLOP ceiling (matmuls only, counted from the layer shapes; element-wise work "
+          "not counted)")
+    for label, value in flops.items():
+        print(f"   {label:<40}{value / 1e6:>9.2f} MFLOP")
+    print(f"   {'one update':<40}{total / 1e6:>9.2f} MFLOP")
+    for res in results:
+        rate = res["gflops"]
+        ceiling = rate * 1e9 / total
+        achieved = 1.0 / res["per_step"]["update"]
+        print(f"   {res['threads']} thr: float32 100x256 @ 256x256 at {rate:.1f} GFLOP/s -> "
+              f"ceiling {ceiling:.0f} updates/s; achieved {achieved:.0f} updates/s "
+              f"({100 * achieved / ceiling:.0f}%), {res['steps_per_s']:.0f} env-steps/s "
+              f"({100 * res['steps_per_s'] / ceiling:.0f}%)")
+
+
+
+# --- peers in subprocesses and their report ----------------------------------------
+
+
+LABELS = {"sb3": "Stable-Baselines3 SAC (PyTorch)", "sbx": "SBX SAC (JAX)"}
+
+
+def print_peers(peers, teac_steps_per_s, teac_params):
+    """Section 5 of ``teac-np bench``: each peer's env-steps/s and teac-np's ratio to it.
+
+    ``teac_steps_per_s`` maps thread counts to teac-np's rate; the ratio uses the same count.
+    ``teac_params`` is teac-np's (actor, critics) parameter count, to confirm the networks.
+    """
+    print("\n5. Peers at the same settings, one subprocess each; the clock starts after "
+          "learning_starts + warm-up steps")
+    print(f"   {'peer':<34}{'threads':>8}{'env-steps/s':>13}{'teac-np/peer':>14}")
+    for res in peers:
+        label = f"   {LABELS[res['peer']]:<34}{res['threads']:>8}"
+        if "missing" in res:
+            print(f"{label}  not importable: {', '.join(res['missing'])}")
+        if "error" in res:
+            print(f"{label}  failed: {res['error']}")
+        if "steps_per_s" not in res:
+            continue
+        ours = teac_steps_per_s.get(res["threads"])
+        ratio = f"{ours / res['steps_per_s']:.2f}" if ours else "-"
+        print(f"{label}{res['steps_per_s']:>13.1f}{ratio:>14}")
+    if any("missing" in r for r in peers):
+        print(f"   to install the peers: {INSTALL_HINT}")
+    for res in (r for r in peers if "steps_per_s" in r):
+        settings = ", ".join(f"{k} {v}" for k, v in res["settings"].items())
+        print(f"   {res['peer']} {res['threads']} thr: {res['version']}; {res['threading']}; "
+              f"{res['timed_steps']} timed steps after {res['learning_starts']} + "
+              f"{res['warmup']}\n     read back: {settings}; params actor {res['actor_params']}, "
+              f"critics {res['critic_params']} (teac-np {teac_params[0]}, {teac_params[1]})")
 
 
 def main(argv=None):
@@ -134,7 +272,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
     missing = missing_modules(args.peer)
     if missing:
-        print(json.dumps({"peer": args.peer, "missing": missing, "install": INSTALL_HINT}))
+        print(json.dumps({"peer": args.peer, "threads": args.threads, "missing": missing}))
         return 2
     result = run_peer(args.peer, args.threads, args.steps, args.learning_starts, args.warmup,
                       args.seed)

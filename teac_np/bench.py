@@ -1,0 +1,308 @@
+"""``teac-np bench``: env-steps/s of TEAC at the paper's settings (Table 1: Hopper-v5, batch
+100, hidden (256, 256), float32, one update per step), the time of each phase of Algorithm 1,
+the matmul FLOP ceiling, the buffer's memory, and SAC in SB3 (PyTorch) and SBX (JAX).
+
+Every number is measured in this run. Phases are timed inside the real ``TEACAgent.update``:
+:func:`landmarks` logs the calls into its networks and optimisers, :func:`split_phases` cuts
+the update where each phase first calls one, so the phases sum to that update's time; a bare
+``agent.update`` is timed beside it to show what the logging costs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+import time
+from contextlib import contextmanager
+
+import numpy as np
+from threadpoolctl import threadpool_info, threadpool_limits
+
+from . import bench_peers
+from .agent import TEACAgent
+from .config import make_config
+from .replay import ReplayBuffer
+
+ENV_ID = "Hopper-v5"
+FILL_STEPS = 1_000
+WARMUP_STEPS = 100
+PHASE_UPDATES = 200
+PHASES = (
+    ("policy", "π_θ, π_θ̂ forward + log-probs on [s; s'] (for Eq. 41 and 45)"),
+    ("target", "critic target, Eq. 40-41"),
+    ("critic", "critic step + polyak, Eq. 42-43"),
+    ("actor_loss", "actor loss + backward, Eq. 44-45 / 13"),
+    ("actor_step", "actor step (θ̂ ← θ, Adam), Eq. 46"),
+    ("duals", "duals Eq. 47-49 + logged diagnostics"),
+)
+
+
+# --- the training loop being timed ----------------------------------------------------------
+
+
+def make_setup(seed):
+    """Hopper-v5, a TEAC agent at the default config, and a 1e6 buffer with random steps."""
+    import gymnasium as gym
+
+    config = make_config()
+    env = gym.make(ENV_ID)
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    rng = np.random.default_rng(seed)
+    agent = TEACAgent(obs_dim, act_dim, config, rng)
+    buffer = ReplayBuffer(obs_dim, act_dim, config.buffer_size, np.dtype(config.dtype))
+    obs, _ = env.reset(seed=seed)
+    low, high = env.action_space.low, env.action_space.high
+    for _ in range(FILL_STEPS):
+        a = rng.uniform(-1.0, 1.0, act_dim)
+        next_obs, r, terminated, truncated, _ = env.step(low + 0.5 * (a + 1.0) * (high - low))
+        buffer.add(obs, a, r, next_obs, terminated)
+        obs = env.reset()[0] if terminated or truncated else next_obs
+    return env, agent, buffer, rng, obs
+
+
+def time_loop(env, agent, buffer, rng, obs, steps, batch_size):
+    """Seconds spent in each part of ``steps`` act -> env.step -> add -> sample -> update."""
+    low, high = env.action_space.low, env.action_space.high
+    parts = dict.fromkeys(("act", "env", "add", "sample", "update"), 0.0)
+    clock = time.perf_counter
+    t_begin = clock()
+    for _ in range(steps):
+        t0 = clock()
+        a = agent.act(obs)
+        t1 = clock()
+        next_obs, r, terminated, truncated, _ = env.step(low + 0.5 * (a + 1.0) * (high - low))
+        t2 = clock()
+        buffer.add(obs, a, r, next_obs, terminated)
+        obs = env.reset()[0] if terminated or truncated else next_obs
+        t3 = clock()
+        batch = buffer.sample(batch_size, rng)
+        t4 = clock()
+        agent.update(batch)
+        t5 = clock()
+        for key, dt in zip(parts, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4), strict=True):
+            parts[key] += dt
+    parts["total"] = clock() - t_begin
+    return parts, obs
+
+
+# --- phase timing ----------------------------------------------------------------------------
+
+
+class PhaseOrderError(RuntimeError):
+    """``agent.update`` no longer reaches the landmarks of Algorithm 1 in the expected order."""
+
+
+def _watch(obj, name, label, events, patched):
+    """Shadow the bound method ``obj.name`` with one that logs entry and exit in ``events``."""
+    original = getattr(obj, name)
+
+    def watched(*args, **kwargs):
+        events.append((label, "in", time.perf_counter()))
+        out = original(*args, **kwargs)
+        events.append((label, "out", time.perf_counter()))
+        return out
+
+    setattr(obj, name, watched)
+    patched.append((obj, name))
+
+
+@contextmanager
+def landmarks(agent, events):
+    """Log calls into the target critics, the critics, θ̂ ← θ and both optimiser steps."""
+    patched = []
+    for label in ("critic_target", "critic"):
+        obj = getattr(agent, label)
+        for name in dir(type(obj)):
+            if not name.startswith("_") and callable(getattr(type(obj), name)):
+                _watch(obj, name, label, events, patched)
+    _watch(agent.critic_opt, "step", "critic_opt", events, patched)
+    _watch(agent.old_actor.net, "copy_from", "copy_old", events, patched)
+    _watch(agent.actor_opt, "step", "actor_opt", events, patched)
+    try:
+        yield
+    finally:
+        for obj, name in patched:
+            delattr(obj, name)
+
+
+def split_phases(t_start, events, t_end):
+    """Seconds in each of :data:`PHASES`, cut at the first landmark of the next phase."""
+    def first(labels, kind, after):
+        for i in range(after, len(events)):
+            if events[i][0] in labels and events[i][1] == kind:
+                return i
+        raise PhaseOrderError(f"agent.update made no {kind!r} call of {labels} after event "
+                              f"{after}: its order changed; update split_phases to match")
+
+    i_target = first(("critic_target",), "in", 0)  # Eq. 40: Q_tar on (s', a')
+    i_critic = first(("critic",), "in", i_target)  # Eq. 42: Q on (s, a)
+    i_actor = first(("critic",), "in", first(("critic_opt",), "out", i_critic))  # Eq. 44
+    i_step = first(("copy_old", "actor_opt"), "in", i_actor)  # Algorithm 1, line 13
+    i_duals = first(("actor_opt",), "out", i_step)  # then Eq. 47-49
+    cuts = [events[i][2] for i in (i_target, i_critic, i_actor, i_step, i_duals)]
+    return np.diff([t_start, *cuts, t_end])
+
+
+def time_phases(agent, buffer, rng, updates, batch_size):
+    """Mean seconds per phase of an instrumented ``agent.update``, and of a bare one."""
+    phases, bare = np.zeros(len(PHASES)), 0.0
+    for _ in range(updates):
+        events = []
+        batch = buffer.sample(batch_size, rng)
+        with landmarks(agent, events):
+            t0 = time.perf_counter()
+            agent.update(batch)
+            t1 = time.perf_counter()
+        phases += split_phases(t0, events, t1)
+        batch = buffer.sample(batch_size, rng)
+        t0 = time.perf_counter()
+        agent.update(batch)
+        bare += time.perf_counter() - t0
+    return dict(zip((k for k, _ in PHASES), phases / updates, strict=True)), bare / updates
+
+
+# --- measuring and reporting -----------------------------------------------------------------
+
+
+def measure_teac(threads, steps, seed, batch_size):
+    """Throughput, per-part loop times, phase times and matmul rate at one BLAS thread count."""
+    with threadpool_limits(limits=threads, user_api="blas"):
+        env, agent, buffer, rng, obs = make_setup(seed)
+        _, obs = time_loop(env, agent, buffer, rng, obs, WARMUP_STEPS, batch_size)
+        parts, obs = time_loop(env, agent, buffer, rng, obs, steps, batch_size)
+        phases, update_s = time_phases(agent, buffer, rng, PHASE_UPDATES, batch_size)
+        gflops = bench_peers.matmul_gflops()
+        env.close()
+    moments = [arr for opt in (agent.critic_opt, agent.actor_opt) for arr in (opt.m, opt.v)]
+    per_step = {k: v / steps for k, v in parts.items()}
+    return {"threads": threads, "steps_per_s": steps / parts["total"], "per_step": per_step,
+            "dims": (agent.obs_dim, agent.act_dim),
+            "params": (agent.actor.flat.size, agent.critic.flat.size),
+            "phases": phases, "phase_update_s": update_s, "gflops": gflops,
+            "subnormal": (sum(_subnormal(arr) for arr in moments), sum(a.size for a in moments)),
+            "n_updates": agent.n_updates}
+
+
+def _subnormal(arr):
+    """How many entries are subnormal floats (non-zero, below the smallest normal number)."""
+    return int(np.count_nonzero((arr != 0) & (np.abs(arr) < np.finfo(arr.dtype).tiny)))
+
+
+def print_header(config, steps):
+    """What was measured, on what: versions, BLAS kernel, CPU, and the machine's load."""
+    import gymnasium
+    import mujoco
+
+    blas = [f"{i['internal_api']} {i['version']} ({i.get('architecture', '?')})"
+            for i in threadpool_info() if i["user_api"] == "blas"]
+    cpu = next((ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo")
+                if ln.startswith("model name")), platform.processor())
+    print(f"teac-np bench: {ENV_ID} (gymnasium {gymnasium.__version__}, MuJoCo "
+          f"{mujoco.__version__}), batch {config.batch_size}, hidden {config.hidden}, "
+          f"{config.dtype}, variant {config.variant}")
+    print(f"numpy {np.__version__}, BLAS {', '.join(blas) or 'unknown'}, CPU {cpu}")
+    print(f"loop: {FILL_STEPS} random steps into a {config.buffer_size:.0e} buffer, "
+          f"{WARMUP_STEPS} untimed steps, then {steps} timed steps of act -> env.step -> add "
+          "-> sample -> update")
+    load = os.getloadavg()
+    note = "" if load[0] < 0.5 else " (the cores were busy: while they are, every number is low)"
+    print(f"load average before start (1, 5, 15 min): {load[0]:.2f}, {load[1]:.2f}, "
+          f"{load[2]:.2f}{note}")
+
+
+def print_throughput(results):
+    print("\n1. Throughput, one gradient update per environment step")
+    print(f"   {'BLAS threads':<14}{'env-steps/s':>12}{'ms/step':>10}{'update ms':>11}")
+    for res in results:
+        ps = res["per_step"]
+        print(f"   {res['threads']:<14}{res['steps_per_s']:>12.1f}{1e3 * ps['total']:>10.2f}"
+              f"{1e3 * ps['update']:>11.2f}")
+    if len(results) > 1:
+        fast, slow = sorted(results, key=lambda r: -r["steps_per_s"])[:2]
+        ratio = fast["steps_per_s"] / slow["steps_per_s"]
+        print(f"   faster: {fast['threads']} BLAS thread(s), by {ratio:.2f}x")
+
+
+def print_phases(results):
+    print(f"\n2. Time per step by phase, ms (mean over {PHASE_UPDATES} instrumented agent.update "
+          "calls, cut where\n   the next phase first calls into a network or optimiser; "
+          "interleaved with as many bare calls)")
+    print(f"   {'phase':<64}" + "".join(f"{str(r['threads']) + ' thr':>9}" for r in results))
+
+    def row(label, values):
+        print(f"   {label:<64}" + "".join(f"{1e3 * v:>9.3f}" for v in values))
+
+    for key, label in PHASES:
+        row(label, [r["phases"][key] for r in results])
+    row("sum of phases (the instrumented agent.update)", [sum(r["phases"].values())
+                                                          for r in results])
+    row("agent.update, bare, interleaved with those", [r["phase_update_s"] for r in results])
+    row("agent.update, in the throughput loop (section 1)", [r["per_step"]["update"]
+                                                             for r in results])
+    for key, label in (("env", "env.step (MuJoCo)"), ("act", "agent.act (1 row)"),
+                       ("add", "buffer.add (+ reset at episode end)"),
+                       ("sample", "buffer.sample(100)")):
+        row(label, [r["per_step"][key] for r in results])
+    row("whole step in the throughput loop", [r["per_step"]["total"] for r in results])
+    for r in results:
+        count, size = r["subnormal"]
+        print(f"   {r['threads']} thr: after {r['n_updates']} updates, {count} of {size} entries "
+              "of Adam's m and v are subnormal floats (slow arithmetic: see the Adam steps)")
+
+
+def print_memory(obs_dim, act_dim, config):
+    buf = ReplayBuffer(obs_dim, act_dim, config.buffer_size, np.dtype(config.dtype))
+    fields = ", ".join(f"{f} {getattr(buf, f).nbytes / 1e6:.0f}" for f in buf.FIELDS)
+    print(f"\n4. Memory: a full {config.buffer_size:.0e} {ENV_ID} replay buffer ({config.dtype}) "
+          f"= {buf.nbytes / 1e6:.1f} MB ({fields} MB)")
+
+
+def run_bench(args):
+    """Measure and print sections 1-5; returns 0."""
+    config = make_config()
+    threads = {"1": [1], "2": [2], "both": [1, 2]}[str(args.threads)]
+    print_header(config, args.steps)
+    results = [measure_teac(t, args.steps, args.seed, config.batch_size) for t in threads]
+    obs_dim, act_dim = results[0]["dims"]
+    print_throughput(results)
+    print_phases(results)
+    bench_peers.print_ceiling(results, obs_dim, act_dim, config)
+    print_memory(obs_dim, act_dim, config)
+    if args.peers:
+        peers = [bench_peers.run_in_subprocess(p, t, args.steps, args.seed)
+                 for p in ("sb3", "sbx") for t in threads]
+        bench_peers.print_peers(peers, {r["threads"]: r["steps_per_s"] for r in results},
+                                results[0]["params"])
+    else:
+        print("\n5. Peers: skipped (--no-peers)")
+    print("\nload average at the end (1, 5, 15 min): "
+          + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
+    return 0
+
+
+def add_arguments(parser):
+    """The ``teac-np bench`` options, on any argparse parser."""
+    parser.add_argument("--steps", type=int, default=2000,
+                        help="timed environment steps per measurement (default 2000)")
+    parser.add_argument("--threads", choices=("1", "2", "both"), default="both",
+                        help="BLAS threads (torch threads for SB3, XLA threads for SBX)")
+    parser.add_argument("--peers", action=argparse.BooleanOptionalAction, default=True,
+                        help="also time SB3 SAC and SBX SAC in subprocesses")
+    parser.add_argument("--seed", type=int, default=0)
+    return parser
+
+
+def main(argv=None):
+    """Entry point; a leading ``--`` (``teac-np bench -- --no-peers``) is ignored."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["--"]:
+        argv = argv[1:]
+    parser = argparse.ArgumentParser(prog="teac-np bench", description="Speed of teac-np "
+                                     "by phase, against its FLOP ceiling and SB3/SBX SAC.")
+    return run_bench(add_arguments(parser).parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
