@@ -8,12 +8,14 @@ between the critic target (Eq. 41) and the actor loss (Eq. 45).
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 
 from . import distributions as dist
 from . import losses
 from .distributions import GaussianActor
-from .nn import TwinQ, cache_rows
+from .nn import TwinQ, Workspace, cache_rows
 from .optim import Adam, polyak_update
 
 
@@ -43,17 +45,20 @@ class TEACAgent:
         self.rng = np.random.default_rng(rng.integers(2**63))
         self._actor_grad = np.empty_like(self.actor.flat)
         self._critic_grad = np.empty_like(self.critic.flat)
+        # Reused arrays of each network call in update (nothing large is allocated per step).
+        self._work = {name: Workspace() for name in
+                      ("actor", "old_actor", "target", "critic", "critic_pi", "backward")}
 
     # --- acting ---------------------------------------------------------------------------
 
     def act(self, obs, deterministic=False):
         """One action in [-1, 1]^A (unsquashed: in R^A) for one observation (obs_dim,)."""
         s = np.asarray(obs, dtype=self.actor.flat.dtype)[None, :]
-        mu, log_std, _ = self.actor.forward(s)
+        mu, log_std = self.actor.predict(s)
         if deterministic:
             return (np.tanh(mu) if self.config.squash else mu)[0]
         xi = self.rng.standard_normal(mu.shape).astype(mu.dtype)
-        return dist.sample(mu, log_std, xi, self.config.squash)[1][0]
+        return dist.sample_action(mu, log_std, xi, self.config.squash)[1][0]
 
     # --- one update (Algorithm 1, lines 8-16) ------------------------------------------
 
@@ -61,58 +66,85 @@ class TEACAgent:
         """One gradient step on a minibatch ``(s, a, r, s2, d)``; returns diagnostics.
 
         ``xi`` (2N, A) and ``xi_old`` (2N, A, only for the independent-sample variant) fix
-        the policy noise (tests); by default they are drawn from ``self.rng``.
+        the policy noise (tests); by default they are drawn from ``self.rng``. The phases
+        below run in the order of Algorithm 1; each is a method so it can be timed alone.
         """
-        cfg = self.config
         s, a, r, s2, d = batch
-        n, squash = s.shape[0], cfg.squash
-        dtype = self.actor.flat.dtype
         if xi is None:
-            xi = self.rng.standard_normal((2 * n, self.act_dim)).astype(dtype)
-        alpha, beta = self.alpha, self.beta
+            xi = self.rng.standard_normal((2 * s.shape[0], self.act_dim))
+            xi = xi.astype(self.actor.flat.dtype)
+        alpha, beta = self.alpha, self.beta  # the values of this step, before Eq. 49
+        pol = self._policies(s, s2, xi, xi_old)
+        y = self._critic_target(r, s2, d, pol, alpha, beta)
+        loss_q = self._critic_step(s, a, y)
+        loss_pi, q_pi_min = self._actor_loss_grad(s, pol, alpha, beta)
+        self._actor_step()
+        return {"critic_loss": loss_q, "actor_loss": loss_pi,
+                **self._duals(pol, q_pi_min, alpha, beta)}
 
-        # π_θ and π_θ̂ on [s; s'] (rows :n are s, rows n: are s').
+    def _policies(self, s, s2, xi, xi_old):
+        """π_θ and π_θ̂ on [s; s'] (rows :N are s, rows N: are s'), sampled with noise ξ."""
+        n, squash = s.shape[0], self.config.squash
         states = np.concatenate([s, s2], axis=0)  # (2N, obs_dim)
-        mu, log_std, actor_cache = self.actor.forward(states)  # (2N, A) each
-        mu_old, log_std_old, _ = self.old_actor.forward(states)
-        u, a_pi, logp = dist.sample(mu, log_std, xi, squash)  # ã (rows :n) and a' (rows n:)
+        mu, log_std, cache = self.actor.forward_in(states, self._work["actor"])  # (2N, A)
+        mu_old, log_std_old = self.old_actor.predict(states, self._work["old_actor"])
+        u, a_pi, logp = dist.sample(mu, log_std, xi, squash)  # ã (rows :N) and a' (rows N:)
         logp_old, p_u_old = self._old_log_prob(u, mu_old, log_std_old, xi_old)
+        return SimpleNamespace(n=n, xi=xi, mu=mu, log_std=log_std, cache=cache, mu_old=mu_old,
+                               log_std_old=log_std_old, u=u, a_pi=a_pi, logp=logp,
+                               logp_old=logp_old, p_u_old=p_u_old)
 
-        # Eq. 40, 41: the critic target with a' ~ π_θ(·|s') and log π_θ̂ at the same a'.
-        q_targ, _ = self.critic_target.forward(s2, a_pi[n:])
+    def _critic_target(self, r, s2, d, pol, alpha, beta):
+        """Eq. 40, 41: y with a' ~ π_θ(·|s') and log π_θ̂ at the same a'. (N,)"""
+        n = pol.n
+        q_targ = self.critic_target.predict(s2, pol.a_pi[n:], self._work["target"])  # (2, N)
         q_targ_min, _ = losses.min_double_q(q_targ)
-        y, _ = losses.critic_target(r, d, q_targ_min, logp[n:], logp_old[n:], alpha, beta,
-                                    cfg.gamma)
+        y, _ = losses.critic_target(r, d, q_targ_min, pol.logp[n:], pol.logp_old[n:], alpha,
+                                    beta, self.config.gamma)
+        return y
 
-        # Eq. 42, 43: critic step, then polyak targets.
-        q, critic_cache = self.critic.forward(s, a)
+    def _critic_step(self, s, a, y):
+        """Eq. 42, 43: one Adam step of the critics on the replay actions, then polyak."""
+        q, cache = self.critic.forward_in(s, a, self._work["critic"])  # (2, N)
         loss_q, g_q = losses.critic_loss(q, y)
-        _, _, critic_grads = self.critic.backward(g_q["q"], critic_cache)
-        self.critic_opt.step(self.critic.net.flatten_grads(critic_grads, self._critic_grad))
-        polyak_update(self.critic_target.flat, self.critic.flat, cfg.kappa)
+        self.critic.grads_into(g_q["q"], cache, self._critic_grad, self._work["backward"])
+        self.critic_opt.step(self._critic_grad)
+        polyak_update(self.critic_target.flat, self.critic.flat, self.config.kappa)
+        return loss_q
 
-        # Eq. 44, 45: actor loss at ã = f_θ(ξ; s) with the updated critics.
-        q_pi, pi_cache = self.critic.forward(s, a_pi[:n])
+    def _actor_loss_grad(self, s, pol, alpha, beta):
+        """Eq. 44, 45 at ã = f_θ(ξ; s) with the updated critics; Eq. 13 into the gradient.
+
+        The gradient flows through ã into Q, into log π_θ and into log π_θ̂; it is written
+        into the actor's gradient buffer. Returns ``(loss, min Q(s, ã) (N,))``.
+        """
+        cfg, n = self.config, pol.n
+        q_pi, cache = self.critic.forward_in(s, pol.a_pi[:n], self._work["critic_pi"])
         q_pi_min, g_min = losses.min_double_q(q_pi)
-        lp, lp_old = logp[:n], logp_old[:n]
+        lp, lp_old = pol.logp[:n], pol.logp_old[:n]
         loss_pi, g_pi = losses.actor_loss(lp, lp_old, q_pi_min, alpha, beta, cfg.actor_old_term)
+        d_a = self.critic.action_grad(g_min["q"] * g_pi["q"], cache, self._work["backward"])
+        d_u_old = None if pol.p_u_old is None else g_pi["logp_old"][:, None] * pol.p_u_old[:n]
+        d_mu, d_log_std = dist.sample_backward(d_a, g_pi["logp"], d_u_old, pol.mu[:n],
+                                               pol.log_std[:n], pol.xi[:n], pol.u[:n],
+                                               cfg.squash)
+        rows_cache = (cache_rows(pol.cache[0], 0, n), pol.cache[1][:n])
+        self.actor.grads_into(d_mu, d_log_std, rows_cache, self._actor_grad,
+                              self._work["backward"])
+        return loss_pi, q_pi_min
 
-        # Eq. 13: the gradient through ã into Q, into log π_θ and into log π_θ̂.
-        _, d_a, _ = self.critic.backward(g_min["q"] * g_pi["q"], pi_cache, need_param_grads=False)
-        d_u_old = None if p_u_old is None else g_pi["logp_old"][:, None] * p_u_old[:n]
-        d_mu, d_log_std = dist.sample_backward(d_a, g_pi["logp"], d_u_old, mu[:n], log_std[:n],
-                                               xi[:n], u[:n], squash)
-        _, actor_grads = self.actor.backward(d_mu, d_log_std, (cache_rows(actor_cache[0], 0, n),
-                                                               actor_cache[1][:n]))
-
-        # Algorithm 1, line 13: θ̂ ← θ after the loss, before the step; then Eq. 46.
-        if self.n_updates % cfg.old_policy_refresh == 0:
+    def _actor_step(self):
+        """Algorithm 1, line 13: θ̂ ← θ after the loss, before the step; then Eq. 46."""
+        if self.n_updates % self.config.old_policy_refresh == 0:
             self.old_actor.net.copy_from(self.actor.net)
-        self.actor_opt.step(self.actor.net.flatten_grads(actor_grads, self._actor_grad))
+        self.actor_opt.step(self._actor_grad)
 
-        # Eq. 47-49: the duals, from the log-probabilities of this batch.
+    def _duals(self, pol, q_pi_min, alpha, beta):
+        """Eq. 47-49 from the log-probabilities of this batch; the logged diagnostics."""
+        cfg, n = self.config, pol.n
+        lp, lp_old = pol.logp[:n], pol.logp_old[:n]
         entropy = -float(np.mean(lp))
-        eta = self._eta(entropy, mu_old[:n], log_std_old[:n], xi[:n])
+        eta = self._eta(entropy, pol.mu_old[:n], pol.log_std_old[:n], pol.xi[:n])
         _, grad_alpha = losses.alpha_loss(alpha, lp, lp_old, cfg.tau)
         _, grad_beta = losses.beta_loss(beta, lp, eta)
         if cfg.learn_alpha:
@@ -120,15 +152,12 @@ class TEACAgent:
         if cfg.learn_beta:
             self.beta = self._dual_update("beta", beta, grad_beta, cfg.lr_beta)
         self.n_updates += 1
-
         g_value, _ = losses.dual_function(alpha, beta, cfg.tau, eta, q_pi_min, lp, lp_old)
-        kl_exact = dist.gaussian_kl(mu[:n], log_std[:n], mu_old[:n], log_std_old[:n])
-        return {
-            "critic_loss": loss_q, "actor_loss": loss_pi, "alpha": alpha, "beta": beta,
-            "kl_estimate": -grad_alpha + cfg.tau, "kl_exact": float(np.mean(kl_exact)),
-            "entropy": entropy, "eta": eta, "q_mean": float(np.mean(q_pi_min)),
-            "dual_g": g_value,
-        }
+        kl_exact = dist.gaussian_kl(pol.mu[:n], pol.log_std[:n], pol.mu_old[:n],
+                                    pol.log_std_old[:n])
+        return {"alpha": alpha, "beta": beta, "kl_estimate": -grad_alpha + cfg.tau,
+                "kl_exact": float(np.mean(kl_exact)), "entropy": entropy, "eta": eta,
+                "q_mean": float(np.mean(q_pi_min)), "dual_g": g_value}
 
     def _old_log_prob(self, u, mu_old, log_std_old, xi_old):
         """log π_θ̂ at the current actions (paper), or at its own sample (published code).

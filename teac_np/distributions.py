@@ -16,20 +16,26 @@ from __future__ import annotations
 
 import numpy as np
 
-from .nn import MLP
+from .nn import FRESH, MLP
 
 LOG_2PI = float(np.log(2.0 * np.pi))
 LOG_2 = float(np.log(2.0))
 
 
+def _sum_last(x):
+    """Σ over the last (action) axis, as a matrix-vector product: np.sum over a short axis
+    costs five times as much, and these sums run on every update. (..., A) -> (...)."""
+    return x @ np.ones(x.shape[-1], x.dtype)
+
+
 def softplus(x):
-    """log(1 + exp(x)), computed without overflow for any x."""
-    return np.logaddexp(0.0, x)
+    """log(1 + exp(x)) = max(x, 0) + log1p(exp(−|x|)), without overflow for any x."""
+    return np.maximum(x, 0.0) + np.log1p(np.exp(-np.abs(x)))
 
 
 def tanh_log_det(u):
     """Σ_j log(1 − tanh² u_j) = Σ_j 2 (log 2 − u_j − softplus(−2 u_j)). u: (..., A) -> (...)."""
-    return np.sum(2.0 * (LOG_2 - u - softplus(-2.0 * u)), axis=-1)
+    return 2.0 * _sum_last(LOG_2 - u - softplus(-2.0 * u))
 
 
 def tanh_log_det_grad(u):
@@ -40,7 +46,7 @@ def tanh_log_det_grad(u):
 def gaussian_log_prob(u, mu, log_std):
     """log N(u; μ, diag σ²) summed over the last axis. All (..., A) -> (...)."""
     z = (u - mu) * np.exp(-log_std)
-    return np.sum(-0.5 * z * z - log_std, axis=-1) - 0.5 * LOG_2PI * u.shape[-1]
+    return _sum_last(-0.5 * z * z - log_std) - 0.5 * LOG_2PI * u.shape[-1]
 
 
 def log_prob_from_u(u, mu, log_std, squash=True):
@@ -72,12 +78,16 @@ def log_prob_from_u_grads(u, mu, log_std, squash=True):
     return d_u, d_mu, z * z - 1.0
 
 
+def sample_action(mu, log_std, xi, squash=True):
+    """The reparameterised sample u = μ + σξ and its action a, without log π: ``(u, a)``."""
+    u = mu + np.exp(log_std) * xi
+    return u, (np.tanh(u) if squash else u)
+
+
 def sample(mu, log_std, xi, squash=True):
     """Reparameterised sample with explicit noise ξ: returns ``(u, a, log π(a|s))``."""
-    u = mu + np.exp(log_std) * xi
-    a = np.tanh(u) if squash else u
-    logp = log_prob_from_u(u, mu, log_std, squash)
-    return u, a, logp
+    u, a = sample_action(mu, log_std, xi, squash)
+    return u, a, log_prob_from_u(u, mu, log_std, squash)
 
 
 def sample_backward(d_a, d_logp, d_u_extra, mu, log_std, xi, u, squash=True):
@@ -111,7 +121,7 @@ def gaussian_kl(mu_p, log_std_p, mu_q, log_std_q):
     """
     var_ratio = np.exp(2.0 * (log_std_p - log_std_q))
     diff = (mu_p - mu_q) * np.exp(-log_std_q)
-    return np.sum(log_std_q - log_std_p + 0.5 * (var_ratio + diff * diff) - 0.5, axis=-1)
+    return _sum_last(log_std_q - log_std_p + 0.5 * (var_ratio + diff * diff) - 0.5)
 
 
 def gaussian_kl_grads(mu_p, log_std_p, mu_q, log_std_q):
@@ -165,18 +175,36 @@ class GaussianActor:
 
     def forward(self, s):
         """s: (B, obs_dim) -> μ: (B, A), ℓ: (B, A) (clamped), cache."""
-        out, net_cache = self.net.forward(s)  # (B, 2A)
+        return self.forward_in(s, FRESH)
+
+    def forward_in(self, s, work):
+        """:meth:`forward` with the trunk's hidden activations kept in ``work``."""
+        out, net_cache = self.net.forward_in(s, work)  # (B, 2A)
         mu = out[:, : self.act_dim]
         raw = out[:, self.act_dim :]
         log_std = np.clip(raw, self.log_std_min, self.log_std_max)
         inside = (raw > self.log_std_min) & (raw < self.log_std_max)
         return mu, log_std, (net_cache, inside)
 
+    def predict(self, s, work=FRESH):
+        """μ, ℓ of :meth:`forward` without a cache (the old policy, acting)."""
+        out = self.net.predict(s, work)  # (B, 2A)
+        mu = out[:, : self.act_dim]
+        log_std = np.clip(out[:, self.act_dim :], self.log_std_min, self.log_std_max)
+        return mu, log_std
+
     def backward(self, d_mu, d_log_std, cache, need_param_grads=True):
         """Gradients of μ and ℓ back to the parameters: returns ``(d_s, grads)``."""
         net_cache, inside = cache
         d_out = np.concatenate([d_mu, d_log_std * inside], axis=-1)  # (B, 2A)
         return self.net.backward(d_out, net_cache, need_param_grads)
+
+    def grads_into(self, d_mu, d_log_std, cache, grad, work=FRESH):
+        """The parameter gradients of :meth:`backward`, written into ``grad`` (flat layout)."""
+        net_cache, inside = cache
+        d_out = np.concatenate([d_mu, d_log_std * inside], axis=-1)  # (B, 2A)
+        self.net.backward_into(d_out, net_cache, grad, None, work)
+        return grad
 
     def deterministic(self, s):
         """The deterministic action tanh(μ(s)) (μ itself when unsquashed)."""

@@ -8,6 +8,11 @@ discarded (see ``derivations/mlp_backprop.md``).
 
 Shapes: ``B`` batch, ``I`` input width, ``O`` output width, ``K`` members of an ensemble
 (twin critics are an ensemble of ``K = 2`` networks that share their input).
+
+The layer functions are pure and written for reading. The MLP methods do the same
+arithmetic faster: they overwrite only arrays they allocated (ReLU in place, gradients
+written straight into a flat buffer), skip what the caller does not need, and, given a
+:class:`Workspace`, reuse its arrays between calls instead of allocating new ones.
 """
 
 from __future__ import annotations
@@ -75,6 +80,42 @@ ACTIVATIONS = {
 }
 
 
+# --- working memory ---------------------------------------------------------------------
+
+
+class Workspace:
+    """Arrays that one call site reuses from call to call (the agent keeps one per call).
+
+    A TEAC step then allocates no large array: fresh 200 kB arrays cost page faults, about
+    0.7 ms of a 4 ms update on the development machine. What a method writes into a
+    workspace (the activations of a cache, say) is valid until the next call that uses it.
+    ``FRESH = Workspace(keep=False)`` hands out new arrays: the public methods use it.
+    """
+
+    def __init__(self, keep=True):
+        self.keep, self.arrays = keep, {}
+
+    def get(self, key, shape, dtype):
+        """An array of this shape and type; the same one for the same request, if kept."""
+        if not self.keep:
+            return np.empty(shape, dtype)
+        full_key = (key, shape, np.dtype(dtype))
+        if full_key not in self.arrays:
+            self.arrays[full_key] = np.empty(shape, dtype)
+        return self.arrays[full_key]
+
+
+FRESH = Workspace(keep=False)
+
+
+def _relu_into(h, work, key):
+    """ReLU in place on ``h``, an array the caller allocated; returns the cache, the mask as
+    0/1 in h's type (float-by-float products run twice as fast here as float-by-bool)."""
+    mask = np.greater(h, 0, out=work.get(key, h.shape, h.dtype))
+    h *= mask  # the same numbers as h * (h > 0)
+    return mask
+
+
 # --- parameters -------------------------------------------------------------------------
 
 
@@ -123,15 +164,34 @@ class MLP:
 
     def forward(self, x):
         """x: (B, I) or (K, B, I) -> out: (B, O) or (K, B, O); and the cache."""
-        act_fwd, _ = ACTIVATIONS[self.activation]
-        caches = []
-        h = x
+        return self.forward_in(x, FRESH)
+
+    def predict(self, x, work=FRESH):
+        """The output of :meth:`forward` without a cache, for a network never differentiated."""
+        return self.forward_in(x, work, keep_cache=False)[0]
+
+    def forward_in(self, x, work, keep_cache=True):
+        """:meth:`forward` with the hidden activations (and ReLU masks) kept in ``work``."""
+        caches, h = [], x
         for i in range(self.n_layers):
-            h, lin_cache = linear_forward(h, self.params[f"W{i}"], self.params[f"b{i}"])
-            act_cache = None
+            W, b = self.params[f"W{i}"], self.params[f"b{i}"]
+            out = None  # a hidden layer's x @ W + b goes into the workspace
             if i < self.n_layers - 1:
-                h, act_cache = act_fwd(h)
-            caches.append((lin_cache, act_cache))
+                lead = W.shape[:-2] if W.ndim > h.ndim else h.shape[:-2]
+                out = work.get(("h", i), lead + (h.shape[-2], W.shape[-1]), np.result_type(h, W))
+            h_in, h = h, np.matmul(h, W, out=out)
+            h += b
+            act_cache = None  # after the activation, h holds its output
+            if i == self.n_layers - 1:
+                pass
+            elif self.activation == "tanh":
+                act_cache = np.tanh(h, out=h)
+            elif keep_cache:
+                act_cache = _relu_into(h, work, ("mask", i))
+            else:
+                np.maximum(h, 0, out=h)
+            if keep_cache:
+                caches.append(((h_in, W, b), act_cache))
         return h, caches
 
     def backward(self, d_out, cache, need_param_grads=True):
@@ -141,18 +201,39 @@ class MLP:
         ``params`` (``None`` when ``need_param_grads`` is false: the actor step only needs
         the critic's gradient with respect to its input).
         """
+        grad = None
+        if need_param_grads:
+            grad = np.empty(self.flat.shape, np.result_type(self.flat, d_out, cache[0][0][0]))
+        d_x = self.backward_into(d_out, cache, grad)
+        return d_x, (None if grad is None else _param_views(grad, self.params))
+
+    def backward_into(self, d_out, cache, grad=None, input_cols=slice(None), work=FRESH):
+        """:meth:`backward` writing the parameter gradients into ``grad`` (the layout of
+        ``flat``; ``None``: not computed) and returning the gradient of the input columns
+        ``input_cols`` only (``None``: not computed, which skips the first layer's d_x).
+        """
         _, act_bwd = ACTIVATIONS[self.activation]
-        grads = {} if need_param_grads else None
+        views = None if grad is None else _param_views(grad, self.params)
+        ones = np.ones((1, d_out.shape[-2]), d_out.dtype)  # batch sums by BLAS: (1, B)
         d_h = d_out
         for i in reversed(range(self.n_layers)):
-            lin_cache, act_cache = cache[i]
-            if act_cache is not None:
+            (x, W, _), act_cache = cache[i]
+            if act_cache is not None and self.activation == "relu":
+                d_h *= act_cache  # never the output layer: d_h is an array of this loop
+            elif act_cache is not None:
                 d_h = act_bwd(d_h, act_cache)
-            d_h, d_W, d_b = linear_backward(d_h, lin_cache, need_param_grads)
-            if need_param_grads:
-                grads[f"W{i}"] = d_W
-                grads[f"b{i}"] = d_b
-        return d_h, grads
+            if views is not None:
+                np.matmul(np.swapaxes(x, -1, -2), d_h, out=views[f"W{i}"])  # (K, I, O)
+                d_b = views[f"b{i}"]  # Σ_batch d_h = (1, B) @ (B, O)
+                np.matmul(ones, d_h, out=d_b.reshape(d_h.shape[:-2] + (1, d_b.shape[-1])))
+            if i == 0:
+                break
+            d_h = _d_input(d_h, W, work.get(("d", i), d_h.shape[:-1] + W.shape[-2:-1],
+                                              np.result_type(d_h, W)))
+        if input_cols is None:
+            return None
+        d_x = _d_input(d_h, W[..., input_cols, :], None)
+        return d_x.sum(axis=0) if d_x.ndim > x.ndim else d_x  # a shared input: Σ members
 
     def flatten_grads(self, grads, out=None):
         """Concatenate a gradient dict in the order of ``flat``: (P,)."""
@@ -176,11 +257,7 @@ class MLP:
         new.sizes, new.activation, new.ensemble = self.sizes, self.activation, self.ensemble
         new.dtype, new.n_layers = self.dtype, self.n_layers
         new.flat = self.flat.copy()
-        new.params = {}
-        offset = 0
-        for name, p in self.params.items():
-            new.params[name] = new.flat[offset : offset + p.size].reshape(p.shape)
-            offset += p.size
+        new.params = _param_views(new.flat, self.params)
         return new
 
     def astype(self, dtype):
@@ -188,11 +265,24 @@ class MLP:
         new = self.clone()
         new.dtype = np.dtype(dtype)
         new.flat = self.flat.astype(dtype)
-        offset = 0
-        for name, p in self.params.items():
-            new.params[name] = new.flat[offset : offset + p.size].reshape(p.shape)
-            offset += p.size
+        new.params = _param_views(new.flat, self.params)
         return new
+
+
+def _param_views(flat, like):
+    """Views of a flat array shaped and named as the parameter dict ``like``."""
+    views, offset = {}, 0
+    for name, p in like.items():
+        views[name] = flat[offset : offset + p.size].reshape(p.shape)
+        offset += p.size
+    return views
+
+
+def _d_input(d_out, W, out):
+    """d_x = d_out @ Wᵀ. A width-1 layer (the critics' head) makes it an outer product, which
+    a broadcast multiply computes exactly, and faster than a matmul of inner size 1."""
+    W_t = np.swapaxes(W, -1, -2)  # (K, O, I)
+    return np.multiply(d_out, W_t, out=out) if W.shape[-1] == 1 else np.matmul(d_out, W_t, out=out)
 
 
 def cache_rows(cache, start, stop):
@@ -236,14 +326,32 @@ class TwinQ:
 
     def forward(self, s, a):
         """s: (B, obs_dim), a: (B, act_dim) -> q: (2, B), cache."""
+        return self.forward_in(s, a, FRESH)
+
+    def forward_in(self, s, a, work):
+        """:meth:`forward` with the hidden activations kept in ``work``."""
         x = np.concatenate([s, a], axis=-1)  # (B, obs_dim + act_dim)
-        out, cache = self.net.forward(x)  # (2, B, 1)
+        out, cache = self.net.forward_in(x, work)  # (2, B, 1)
         return out[..., 0], cache
+
+    def predict(self, s, a, work=FRESH):
+        """q: (2, B) as :meth:`forward` gives it, without a cache (the target critics)."""
+        return self.net.predict(np.concatenate([s, a], axis=-1), work)[..., 0]
 
     def backward(self, d_q, cache, need_param_grads=True):
         """d_q: (2, B). Returns ``(d_s, d_a, grads)``; d_a: (B, act_dim)."""
         d_x, grads = self.net.backward(d_q[..., None], cache, need_param_grads)
         return d_x[:, : self.obs_dim], d_x[:, self.obs_dim :], grads
+
+    def grads_into(self, d_q, cache, grad, work=FRESH):
+        """The parameter gradients of :meth:`backward`, written into ``grad`` (flat layout)."""
+        self.net.backward_into(d_q[..., None], cache, grad, None, work)
+        return grad
+
+    def action_grad(self, d_q, cache, work=FRESH):
+        """d_a: (B, act_dim) of :meth:`backward`, without parameter gradients or d_s."""
+        return self.net.backward_into(d_q[..., None], cache, None, slice(self.obs_dim, None),
+                                      work)
 
     def clone(self):
         new = TwinQ.__new__(TwinQ)

@@ -6,6 +6,8 @@ handful of vector operations whatever the number of layers.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -17,6 +19,10 @@ class Adam:
         v ← β2 v + (1 − β2) g²
         m̂ = m / (1 − β1^t),  v̂ = v / (1 − β2^t)
         θ ← θ − lr m̂ / (√v̂ + ε)
+
+    The last line is evaluated as θ ← θ − [lr √(1 − β2^t) / (1 − β1^t)] m / (√v + ε̂) with
+    ε̂ = ε √(1 − β2^t): the same number, in five passes over the parameters instead of
+    six. Scalars are Python floats, so float32 parameters stay float32 throughout.
     """
 
     def __init__(self, params, lr, betas=(0.9, 0.999), eps=1e-8):
@@ -34,21 +40,19 @@ class Adam:
     def step(self, grad):
         """Apply one update with gradient ``grad`` (same shape as the parameters)."""
         self.t += 1
-        b1, b2, tmp = self.beta1, self.beta2, self._tmp
-        self.m *= b1
-        self.m += (1.0 - b1) * grad
-        self.v *= b2
-        np.multiply(grad, grad, out=tmp)
+        b1, b2, m, v, tmp = self.beta1, self.beta2, self.m, self.v, self._tmp
+        np.multiply(grad, 1.0 - b1, out=tmp)  # m ← β1 m + (1 − β1) g
+        m *= b1
+        m += tmp
+        np.multiply(grad, grad, out=tmp)  # v ← β2 v + (1 − β2) g²
         tmp *= 1.0 - b2
-        self.v += tmp
-        bias1 = 1.0 - b1**self.t
-        bias2 = 1.0 - b2**self.t
-        # θ ← θ − lr (m/bias1) / (sqrt(v/bias2) + ε)
-        np.sqrt(self.v, out=tmp)
-        tmp *= 1.0 / np.sqrt(bias2)
-        tmp += self.eps
-        np.divide(self.m, tmp, out=tmp)
-        tmp *= self.lr / bias1
+        v *= b2
+        v += tmp
+        root_bias2 = math.sqrt(1.0 - b2**self.t)
+        np.sqrt(v, out=tmp)  # θ ← θ − lr m̂ / (√v̂ + ε)
+        tmp += self.eps * root_bias2
+        np.divide(m, tmp, out=tmp)
+        tmp *= self.lr * root_bias2 / (1.0 - b1**self.t)
         self.params -= tmp
 
     def state(self):
@@ -60,9 +64,12 @@ class Adam:
         self.v[...] = state["v"]
         self.t = int(state["t"])
 
-
 def polyak_update(target, source, kappa):
-    """Eq. 43: φ̄ ← κ φ + (1 − κ) φ̄, in place on the flat target array."""
+    """Eq. 43: φ̄ ← κ φ + (1 − κ) φ̄, in place on the flat target array.
+
+    Evaluated as φ̄ ← (1 − κ)(φ̄ − φ) + φ, the same number without a temporary array.
+    """
+    target -= source
     target *= 1.0 - kappa
-    target += kappa * source
+    target += source
     return target
