@@ -274,7 +274,7 @@ def run_bench(args):
         peers = [bench_peers.run_in_subprocess(p, t, args.steps, args.seed)
                  for p in ("sb3", "sbx") for t in threads]
         bench_peers.print_peers(peers, {r["threads"]: r["steps_per_s"] for r in results},
-                                results[0]["params"])
+                                results[0]["params"], args.steps)
     else:
         print("\n5. Peers: skipped (--no-peers)")
     print("\nload average at the end (1, 5, 15 min): "

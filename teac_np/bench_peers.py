@@ -84,8 +84,12 @@ def _settings(model):
             "ent_coef": ent if isinstance(ent, str) else type(ent).__name__}
 
 
-def _clock_callback(start_step):
-    """A callback that notes the wall time at ``start_step`` and when training ends."""
+def _clock_callback(start_step, budget_s):
+    """A callback that notes the wall time at ``start_step`` and when training ends.
+
+    Training stops early once the clock has run ``budget_s`` seconds (a loaded machine can
+    make a peer crawl); the rate is then taken over the steps done by then.
+    """
     from stable_baselines3.common.callbacks import BaseCallback
 
     class Clock(BaseCallback):
@@ -97,7 +101,7 @@ def _clock_callback(start_step):
         def _on_step(self):
             if self.t_start is None and self.num_timesteps >= start_step:
                 self.t_start, self.step_start = time.perf_counter(), self.num_timesteps
-            return True
+            return self.t_start is None or time.perf_counter() - self.t_start < budget_s
 
         def _on_training_end(self):
             self.t_end, self.step_end = time.perf_counter(), self.num_timesteps
@@ -105,14 +109,14 @@ def _clock_callback(start_step):
     return Clock()
 
 
-def run_peer(peer, threads, steps, learning_starts=1000, warmup=300, seed=0):
+def run_peer(peer, threads, steps, learning_starts=1000, warmup=300, seed=0, budget_s=120.0):
     """Environment steps per second of a peer's SAC after learning (and compiling) started."""
     threading = _set_threads(peer, threads)
     import gymnasium as gym
 
     env = gym.make("Hopper-v5")
     model = _make_model(peer, env, learning_starts, seed)
-    clock = _clock_callback(learning_starts + warmup)
+    clock = _clock_callback(learning_starts + warmup, budget_s)
     t0 = time.perf_counter()
     model.learn(total_timesteps=learning_starts + warmup + steps, callback=clock)
     total_wall = time.perf_counter() - t0
@@ -123,7 +127,7 @@ def run_peer(peer, threads, steps, learning_starts=1000, warmup=300, seed=0):
         "peer": peer, "module": PEERS[peer], "version": _version(peer), "threads": threads,
         "threading": threading, "timed_steps": int(timed_steps), "seconds": seconds,
         "steps_per_s": timed_steps / seconds, "total_wall_s": total_wall,
-        "learning_starts": learning_starts, "warmup": warmup,
+        "learning_starts": learning_starts, "warmup": warmup, "budget_s": budget_s,
         "actor_params": actor_params, "critic_params": critic_params,
         "settings": _settings(model),
     }
@@ -230,11 +234,12 @@ def print_ceiling(results, obs_dim, act_dim, config):
 LABELS = {"sb3": "Stable-Baselines3 SAC (PyTorch)", "sbx": "SBX SAC (JAX)"}
 
 
-def print_peers(peers, teac_steps_per_s, teac_params):
+def print_peers(peers, teac_steps_per_s, teac_params, steps):
     """Section 5 of ``teac-np bench``: each peer's env-steps/s and teac-np's ratio to it.
 
     ``teac_steps_per_s`` maps thread counts to teac-np's rate; the ratio uses the same count.
-    ``teac_params`` is teac-np's (actor, critics) parameter count, to confirm the networks.
+    ``teac_params`` is teac-np's (actor, critics) parameter count, to confirm the networks;
+    ``steps`` the timed steps asked for.
     """
     print("\n5. Peers at the same settings, one subprocess each; the clock starts after "
           "learning_starts + warm-up steps")
@@ -254,8 +259,9 @@ def print_peers(peers, teac_steps_per_s, teac_params):
         print(f"   to install the peers: {INSTALL_HINT}")
     for res in (r for r in peers if "steps_per_s" in r):
         settings = ", ".join(f"{k} {v}" for k, v in res["settings"].items())
+        cut = f" (cut by the {res['budget_s']:.0f} s budget)" if res["timed_steps"] < steps else ""
         print(f"   {res['peer']} {res['threads']} thr: {res['version']}; {res['threading']}; "
-              f"{res['timed_steps']} timed steps after {res['learning_starts']} + "
+              f"{res['timed_steps']} timed steps{cut} after {res['learning_starts']} + "
               f"{res['warmup']}\n     read back: {settings}; params actor {res['actor_params']}, "
               f"critics {res['critic_params']} (teac-np {teac_params[0]}, {teac_params[1]})")
 
@@ -269,13 +275,15 @@ def main(argv=None):
     parser.add_argument("--warmup", type=int, default=300,
                         help="training steps after learning_starts before the clock starts")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--budget", type=float, default=120.0,
+                        help="stop the timed part after this many seconds (default 120)")
     args = parser.parse_args(argv)
     missing = missing_modules(args.peer)
     if missing:
         print(json.dumps({"peer": args.peer, "threads": args.threads, "missing": missing}))
         return 2
     result = run_peer(args.peer, args.threads, args.steps, args.learning_starts, args.warmup,
-                      args.seed)
+                      args.seed, args.budget)
     print(json.dumps(result))
     return 0
 
