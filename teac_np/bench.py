@@ -2,10 +2,9 @@
 100, hidden (256, 256), float32, one update per step), the time of each phase of Algorithm 1,
 the matmul FLOP ceiling, the buffer's memory, and SAC in SB3 (PyTorch) and SBX (JAX).
 
-Every number is measured in this run. Phases are timed inside the real ``TEACAgent.update``:
-:func:`landmarks` logs the calls into its networks and optimisers, :func:`split_phases` cuts
-the update where each phase first calls one, so the phases sum to that update's time; a bare
-``agent.update`` is timed beside it to show what the logging costs.
+Every number is measured in this run. Phases are timed inside the real ``TEACAgent.update``,
+which runs Algorithm 1 as one method per phase: :func:`phase_clocks` puts a clock on each.
+The sum of the phases is printed beside the measured update with the clocks and without.
 """
 
 from __future__ import annotations
@@ -29,13 +28,13 @@ ENV_ID = "Hopper-v5"
 FILL_STEPS = 1_000
 WARMUP_STEPS = 100
 PHASE_UPDATES = 200
-PHASES = (
-    ("policy", "π_θ, π_θ̂ forward + log-probs on [s; s'] (for Eq. 41 and 45)"),
-    ("target", "critic target, Eq. 40-41"),
-    ("critic", "critic step + polyak, Eq. 42-43"),
-    ("actor_loss", "actor loss + backward, Eq. 44-45 / 13"),
-    ("actor_step", "actor step (θ̂ ← θ, Adam), Eq. 46"),
-    ("duals", "duals Eq. 47-49 + logged diagnostics"),
+PHASES = (  # (key, the TEACAgent.update method that runs the phase, label)
+    ("policy", "_policies", "π_θ, π_θ̂ forward + log-probs on [s; s'] (for Eq. 41 and 45)"),
+    ("target", "_critic_target", "critic target, Eq. 40-41"),
+    ("critic", "_critic_step", "critic step + polyak, Eq. 42-43"),
+    ("actor_loss", "_actor_loss_grad", "actor loss + backward, Eq. 44-45 / 13"),
+    ("actor_step", "_actor_step", "actor step (θ̂ ← θ, Adam), Eq. 46"),
+    ("duals", "_duals", "duals Eq. 47-49 + logged diagnostics"),
 )
 
 
@@ -90,77 +89,50 @@ def time_loop(env, agent, buffer, rng, obs, steps, batch_size):
 # --- phase timing ----------------------------------------------------------------------------
 
 
-class PhaseOrderError(RuntimeError):
-    """``agent.update`` no longer reaches the landmarks of Algorithm 1 in the expected order."""
-
-
-def _watch(obj, name, label, events, patched):
-    """Shadow the bound method ``obj.name`` with one that logs entry and exit in ``events``."""
-    original = getattr(obj, name)
-
-    def watched(*args, **kwargs):
-        events.append((label, "in", time.perf_counter()))
-        out = original(*args, **kwargs)
-        events.append((label, "out", time.perf_counter()))
+def _clocked(run, totals, i):
+    """``run`` with its wall time added to ``totals[i]`` on every call."""
+    def timed(*args, **kwargs):
+        t0 = time.perf_counter()
+        out = run(*args, **kwargs)
+        totals[i] += time.perf_counter() - t0
         return out
 
-    setattr(obj, name, watched)
-    patched.append((obj, name))
+    return timed
 
 
 @contextmanager
-def landmarks(agent, events):
-    """Log calls into the target critics, the critics, θ̂ ← θ and both optimiser steps."""
-    patched = []
-    for label in ("critic_target", "critic"):
-        obj = getattr(agent, label)
-        for name in dir(type(obj)):
-            if not name.startswith("_") and callable(getattr(type(obj), name)):
-                _watch(obj, name, label, events, patched)
-    _watch(agent.critic_opt, "step", "critic_opt", events, patched)
-    _watch(agent.old_actor.net, "copy_from", "copy_old", events, patched)
-    _watch(agent.actor_opt, "step", "actor_opt", events, patched)
+def phase_clocks(agent, totals):
+    """Time each phase method of ``agent.update`` (see :data:`PHASES`) into ``totals``."""
+    for i, (_, method, _) in enumerate(PHASES):
+        run = getattr(agent, method, None)
+        if not callable(run):
+            raise AttributeError(f"TEACAgent has no phase method {method}: update PHASES")
+        setattr(agent, method, _clocked(run, totals, i))  # shadows the method on this agent
     try:
         yield
     finally:
-        for obj, name in patched:
-            delattr(obj, name)
-
-
-def split_phases(t_start, events, t_end):
-    """Seconds in each of :data:`PHASES`, cut at the first landmark of the next phase."""
-    def first(labels, kind, after):
-        for i in range(after, len(events)):
-            if events[i][0] in labels and events[i][1] == kind:
-                return i
-        raise PhaseOrderError(f"agent.update made no {kind!r} call of {labels} after event "
-                              f"{after}: its order changed; update split_phases to match")
-
-    i_target = first(("critic_target",), "in", 0)  # Eq. 40: Q_tar on (s', a')
-    i_critic = first(("critic",), "in", i_target)  # Eq. 42: Q on (s, a)
-    i_actor = first(("critic",), "in", first(("critic_opt",), "out", i_critic))  # Eq. 44
-    i_step = first(("copy_old", "actor_opt"), "in", i_actor)  # Algorithm 1, line 13
-    i_duals = first(("actor_opt",), "out", i_step)  # then Eq. 47-49
-    cuts = [events[i][2] for i in (i_target, i_critic, i_actor, i_step, i_duals)]
-    return np.diff([t_start, *cuts, t_end])
+        for _, method, _ in PHASES:
+            delattr(agent, method)
 
 
 def time_phases(agent, buffer, rng, updates, batch_size):
-    """Mean seconds per phase of an instrumented ``agent.update``, and of a bare one."""
-    phases, bare = np.zeros(len(PHASES)), 0.0
+    """Mean seconds per phase, of the timed update as a whole, and of a bare update.
+
+    Timed and bare updates alternate on fresh minibatches, so both see the same machine.
+    """
+    phases, timed, bare = np.zeros(len(PHASES)), 0.0, 0.0
     for _ in range(updates):
-        events = []
         batch = buffer.sample(batch_size, rng)
-        with landmarks(agent, events):
+        with phase_clocks(agent, phases):
             t0 = time.perf_counter()
             agent.update(batch)
-            t1 = time.perf_counter()
-        phases += split_phases(t0, events, t1)
+            timed += time.perf_counter() - t0
         batch = buffer.sample(batch_size, rng)
         t0 = time.perf_counter()
         agent.update(batch)
         bare += time.perf_counter() - t0
-    return dict(zip((k for k, _ in PHASES), phases / updates, strict=True)), bare / updates
+    per_phase = dict(zip((k for k, _, _ in PHASES), phases / updates, strict=True))
+    return per_phase, timed / updates, bare / updates
 
 
 # --- measuring and reporting -----------------------------------------------------------------
@@ -172,7 +144,7 @@ def measure_teac(threads, steps, seed, batch_size):
         env, agent, buffer, rng, obs = make_setup(seed)
         _, obs = time_loop(env, agent, buffer, rng, obs, WARMUP_STEPS, batch_size)
         parts, obs = time_loop(env, agent, buffer, rng, obs, steps, batch_size)
-        phases, update_s = time_phases(agent, buffer, rng, PHASE_UPDATES, batch_size)
+        phases, timed_s, bare_s = time_phases(agent, buffer, rng, PHASE_UPDATES, batch_size)
         gflops = bench_peers.matmul_gflops()
         env.close()
     moments = [arr for opt in (agent.critic_opt, agent.actor_opt) for arr in (opt.m, opt.v)]
@@ -180,7 +152,7 @@ def measure_teac(threads, steps, seed, batch_size):
     return {"threads": threads, "steps_per_s": steps / parts["total"], "per_step": per_step,
             "dims": (agent.obs_dim, agent.act_dim),
             "params": (agent.actor.flat.size, agent.critic.flat.size),
-            "phases": phases, "phase_update_s": update_s, "gflops": gflops,
+            "phases": phases, "timed_update_s": timed_s, "bare_update_s": bare_s, "gflops": gflops,
             "subnormal": (sum(_subnormal(arr) for arr in moments), sum(a.size for a in moments)),
             "n_updates": agent.n_updates}
 
@@ -226,21 +198,20 @@ def print_throughput(results):
 
 
 def print_phases(results):
-    print(f"\n2. Time per step by phase, ms (mean over {PHASE_UPDATES} instrumented agent.update "
-          "calls, cut where\n   the next phase first calls into a network or optimiser; "
-          "interleaved with as many bare calls)")
+    print(f"\n2. Time per step by phase, ms (mean over {PHASE_UPDATES} agent.update calls with "
+          "a clock on each phase\n   method, interleaved with as many bare calls)")
     print(f"   {'phase':<64}" + "".join(f"{str(r['threads']) + ' thr':>9}" for r in results))
 
     def row(label, values):
         print(f"   {label:<64}" + "".join(f"{1e3 * v:>9.3f}" for v in values))
 
-    for key, label in PHASES:
+    for key, _, label in PHASES:
         row(label, [r["phases"][key] for r in results])
-    row("sum of phases (the instrumented agent.update)", [sum(r["phases"].values())
-                                                          for r in results])
-    row("agent.update, bare, interleaved with those", [r["phase_update_s"] for r in results])
-    row("agent.update, in the throughput loop (section 1)", [r["per_step"]["update"]
-                                                             for r in results])
+    row("sum of the phases", [sum(r["phases"].values()) for r in results])
+    row("agent.update with the phase clocks, measured", [r["timed_update_s"] for r in results])
+    row("agent.update, bare, interleaved with those", [r["bare_update_s"] for r in results])
+    row("agent.update in the throughput loop (section 1)", [r["per_step"]["update"]
+                                                            for r in results])
     for key, label in (("env", "env.step (MuJoCo)"), ("act", "agent.act (1 row)"),
                        ("add", "buffer.add (+ reset at episode end)"),
                        ("sample", "buffer.sample(100)")):
