@@ -86,10 +86,10 @@ ACTIVATIONS = {
 class Workspace:
     """Arrays that one call site reuses from call to call (the agent keeps one per call).
 
-    A TEAC step then allocates no large array: fresh 200 kB arrays cost page faults, about
-    0.7 ms of a 4 ms update on the development machine. What a method writes into a
-    workspace (the activations of a cache, say) is valid until the next call that uses it.
-    ``FRESH = Workspace(keep=False)`` hands out new arrays: the public methods use it.
+    A TEAC step then allocates no large array (fresh 200 kB arrays cost page faults: about
+    0.7 ms of a 4 ms update here). What a method writes into a workspace, such as the
+    activations of a cache, is valid until the next call that uses it. ``FRESH``, a
+    workspace that keeps nothing, hands out new arrays: the public methods use it.
     """
 
     def __init__(self, keep=True):

@@ -21,8 +21,8 @@ class Adam:
         θ ← θ − lr m̂ / (√v̂ + ε)
 
     The last line is evaluated as θ ← θ − [lr √(1 − β2^t) / (1 − β1^t)] m / (√v + ε̂) with
-    ε̂ = ε √(1 − β2^t): the same number, in five passes over the parameters instead of
-    six. Scalars are Python floats, so float32 parameters stay float32 throughout.
+    ε̂ = ε √(1 − β2^t): the same value up to rounding, in five passes over the parameters
+    instead of six. Scalars are Python floats, so float32 parameters stay float32.
     """
 
     def __init__(self, params, lr, betas=(0.9, 0.999), eps=1e-8):
@@ -64,10 +64,12 @@ class Adam:
         self.v[...] = state["v"]
         self.t = int(state["t"])
 
+
 def polyak_update(target, source, kappa):
     """Eq. 43: φ̄ ← κ φ + (1 − κ) φ̄, in place on the flat target array.
 
-    Evaluated as φ̄ ← (1 − κ)(φ̄ − φ) + φ, the same number without a temporary array.
+    Evaluated as φ̄ ← (1 − κ)(φ̄ − φ) + φ: the same value up to rounding, without allocating
+    a temporary array of the parameters' size.
     """
     target -= source
     target *= 1.0 - kappa
