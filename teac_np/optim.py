@@ -23,7 +23,14 @@ class Adam:
     The last line is evaluated as θ ← θ − [lr √(1 − β2^t) / (1 − β1^t)] m / (√v + ε̂) with
     ε̂ = ε √(1 − β2^t): the same value up to rounding, in five passes over the parameters
     instead of six. Scalars are Python floats, so float32 parameters stay float32.
+
+    Every ``flush_every`` steps, entries of m and v below the smallest normal float are set
+    to 0. A parameter whose gradient is exactly 0 (a dead ReLU unit) has m decay as β1^t into
+    subnormal floats, where CPU arithmetic is many times slower; flushing them changes the
+    update by less than lr·1e-30 and keeps every step at full speed.
     """
+
+    flush_every = 64
 
     def __init__(self, params, lr, betas=(0.9, 0.999), eps=1e-8):
         if not lr > 0:
@@ -54,10 +61,18 @@ class Adam:
         np.divide(m, tmp, out=tmp)
         tmp *= self.lr * root_bias2 / (1.0 - b1**self.t)
         self.params -= tmp
+        if self.t % self.flush_every == 0:
+            self._flush_subnormals()
+
+    def _flush_subnormals(self):
+        tiny = np.finfo(self.m.dtype).tiny
+        for moment in (self.m, self.v):
+            np.abs(moment, out=self._tmp)
+            np.copyto(moment, 0.0, where=self._tmp < tiny)
 
     def state(self):
         """Arrays and counters for a checkpoint."""
-        return {"m": self.m, "v": self.v, "t": np.array(self.t, dtype=np.int64)}
+        return {"m": self.m.copy(), "v": self.v.copy(), "t": np.array(self.t, dtype=np.int64)}
 
     def load_state(self, state):
         self.m[...] = state["m"]
