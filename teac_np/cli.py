@@ -65,8 +65,9 @@ def build_parser():
                       help="diagnostics figure (default: FIG_diagnostics.png)")
 
     bench = sub.add_parser("bench", help="speed benchmark (env-steps/s, phases, peers)")
-    bench.add_argument("bench_args", nargs=argparse.REMAINDER,
-                       help="passed on to python -m teac_np.bench (see its --help)")
+    from .bench import add_arguments
+
+    add_arguments(bench)
 
     sub.add_parser("gradcheck", help="print the gradient-check report")
     return parser
@@ -124,7 +125,7 @@ def cmd_plot(args):
 def cmd_bench(args):
     from . import bench
 
-    return bench.main(args.bench_args)
+    return bench.run_bench(args)
 
 
 def cmd_gradcheck(args):
