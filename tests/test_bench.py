@@ -1,0 +1,44 @@
+"""The benchmark's arithmetic and instrumentation (not its timings: those are printed by
+``teac-np bench``, never asserted)."""
+
+import numpy as np
+
+from teac_np import bench, bench_peers
+from teac_np.agent import TEACAgent
+from teac_np.config import make_config
+from teac_np.replay import ReplayBuffer
+
+
+def test_update_flops_matches_a_hand_count_for_a_tiny_network():
+    # obs 2, act 1, hidden (3,), N = 4 rows, 2 critics.
+    flops = bench_peers.update_flops(2, 1, (3,), 4)
+    actor = 2 * 3 + 3 * 2  # MACs per row: 2->3->2
+    critic = 2 * (3 * 3 + 3 * 1)  # two critics: 3->3->1
+    assert flops["actor forward, 2N rows"] == 2 * 8 * actor
+    assert flops["old actor forward, 2N rows"] == 2 * 8 * actor
+    assert flops["actor backward d_W + d_x, N rows"] == 2 * 4 * (2 * actor - 2 * 3)
+    assert flops["target critics forward, N rows"] == 2 * 4 * critic
+    assert flops["critics forward x2, N rows"] == 2 * 2 * 4 * critic
+    assert flops["critics backward d_W + d_x, N rows"] == 2 * 4 * (2 * critic - 2 * 3 * 3)
+    assert flops["critics backward d_x to a only, N rows"] == 2 * 4 * (critic - 18 + 2 * 1 * 3)
+
+
+def test_paper_settings_update_is_about_250_mflop():
+    total = sum(bench_peers.update_flops(11, 3, (256, 256), 100).values())
+    assert 240e6 < total < 255e6
+
+
+def test_phase_clocks_time_every_phase_and_leave_the_agent_unchanged():
+    config = make_config(hidden=(16, 16), batch_size=8)
+    agent = TEACAgent(5, 2, config, np.random.default_rng(0))
+    rng = np.random.default_rng(1)
+    buffer = ReplayBuffer(5, 2, 100)
+    for _ in range(50):
+        buffer.add(rng.standard_normal(5), rng.uniform(-1, 1, 2), 1.0, rng.standard_normal(5),
+                   False)
+    per_phase, timed, bare = bench.time_phases(agent, buffer, rng, 5, 8)
+    assert set(per_phase) == {key for key, _, _ in bench.PHASES}
+    assert all(v > 0 for v in per_phase.values())
+    assert sum(per_phase.values()) <= timed
+    for _, method, _ in bench.PHASES:  # the clocks are removed again
+        assert method not in vars(agent)
