@@ -192,7 +192,7 @@ class TEACAgent:
         if name not in self._dual_opts:
             return losses.dual_step(value, grad, lr, param)
         opt = self._dual_opts[name]
-        opt.params[0] = np.log(value) if param == "log" else value
+        opt.params[0] = np.log(max(value, losses.TINY)) if param == "log" else value
         opt.step(np.array([grad]))
         new = float(opt.params[0])
         return float(np.exp(new)) if param == "log" else max(0.0, new)

@@ -102,6 +102,8 @@ def sample_backward(d_a, d_logp, d_u_extra, mu, log_std, xi, u, squash=True):
     """
     std = np.exp(log_std)
     p_u, p_mu, p_ls = log_prob_from_u_grads(u, mu, log_std, squash)
+    if d_logp is None:  # no gradient on log π: only the action path
+        d_logp = np.zeros(u.shape[:-1], dtype=u.dtype)
     g_logp = d_logp[..., None]
     d_u = g_logp * p_u
     if d_a is not None:

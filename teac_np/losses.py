@@ -12,6 +12,8 @@ import numpy as np
 
 from .distributions import gaussian_entropy
 
+TINY = float(np.finfo(np.float64).tiny)
+
 
 def min_double_q(q):
     """Eq. 40 / 44: Q = min(Q_1, Q_2), element-wise over the batch.
@@ -94,7 +96,8 @@ def dual_step(value, grad, lr, param="direct"):
     if param == "direct":
         return max(0.0, value - lr * grad)
     if param == "log":
-        return float(np.exp(np.log(value) - lr * grad))
+        # floor at the smallest positive float: exp may underflow to 0.0, log(0) would stick
+        return float(np.exp(np.log(max(value, TINY)) - lr * grad))
     raise ValueError(f"unknown dual parameterisation {param!r}")
 
 

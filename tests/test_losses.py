@@ -221,3 +221,13 @@ def test_eq39_gac_bound_from_the_same_estimate_binds_only_below_e0():
         _, grad = losses.beta_loss(1.0, logp, losses.eta_gac(0.99, entropy, e0))
         expected = 0.01 * (entropy - e0) if entropy > e0 else entropy - e0
         assert grad == pytest.approx(expected, abs=1e-12)
+
+
+def test_eq49_log_dual_recovers_after_underflow_to_zero():
+    """exp(log α − ω g) may underflow to 0.0; the next step must still be able to raise α."""
+    value = 1.0
+    for _ in range(40):
+        value = losses.dual_step(value, 50.0, 1.0, param="log")
+    assert value == 0.0
+    value = losses.dual_step(value, -10.0, 1.0, param="log")
+    assert value > 0.0
