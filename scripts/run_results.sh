@@ -21,7 +21,7 @@ printf '%s\n' "${jobs_list[@]}" | xargs -P "$JOBS" -L 1 bash -c '
   else
     teac-np train --env Hopper-v5 --variant "$variant" --seed "$seed" --steps '"$STEPS"' \
       --out "$dir" --no-progress
-  fi'
+  fi || echo "run $dir stopped with an error (see above); its rows so far are kept"'
 teac-np plot "$OUT"/*_seed* --out results/hopper_returns.png
 python scripts/summarize_results.py "$OUT" > results/summary.md
 cat results/summary.md
