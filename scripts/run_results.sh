@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Reproduce results/: Hopper-v5, variants teac and sac, seeds 0-2, 100,000 steps each,
+# Reproduce results/: Hopper-v5, variants teac and sac (VARIANTS="teac sac published-code"
+# adds the authors' code's behaviour), seeds 0-2, 100,000 steps each,
 # then the figures and the summary table. Runs JOBS trainings at a time (default 2, one
 # per core; each uses one BLAS thread).
 set -euo pipefail
@@ -7,9 +8,10 @@ cd "$(dirname "$0")/.."
 OUT=${OUT:-results/hopper}
 STEPS=${STEPS:-100000}
 JOBS=${JOBS:-2}
+VARIANTS=${VARIANTS:-teac sac}
 mkdir -p "$OUT"
 jobs_list=()
-for variant in teac sac; do
+for variant in $VARIANTS; do
   for seed in 0 1 2; do
     jobs_list+=("$variant $seed")
   done
