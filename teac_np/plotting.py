@@ -41,25 +41,34 @@ def group_runs(run_dirs):
 
 
 def aligned(runs, column):
-    """Steps shared by all runs and the (runs, steps) matrix of ``column`` at those steps."""
-    common = set(runs[0][1]["step"].tolist())
-    for _, prog, _ in runs[1:]:
-        common &= set(prog["step"].tolist())
-    steps = np.array(sorted(common))
-    values = []
-    for _, prog, _ in runs:
-        index = {s: i for i, s in enumerate(prog["step"].tolist())}
-        values.append([prog[column][index[s]] for s in steps])
-    return steps, np.array(values)
+    """Every evaluation step of any run, and the (runs, steps) matrix of ``column``.
+
+    A run that has no row at a step (it stopped early, e.g. on a NaN) has NaN there, so
+    statistics over seeds at that step use the runs that reached it.
+    """
+    steps = np.array(sorted(set().union(*(prog["step"].tolist() for _, prog, _ in runs))))
+    values = np.full((len(runs), len(steps)), np.nan)
+    for r, (_, prog, _) in enumerate(runs):
+        index = {s: i for i, s in enumerate(steps.tolist())}
+        for s, v in zip(prog["step"].tolist(), prog[column], strict=True):
+            values[r, index[s]] = v
+    return steps, values
 
 
-def _band(ax, steps, values, label, color=None, log=False):
-    mean = values.mean(axis=0)
-    line, = ax.plot(steps, mean, label=f"{label} (n={len(values)})", color=color)
-    ax.fill_between(steps, values.min(axis=0), values.max(axis=0), alpha=0.2,
+def _band(ax, steps, values, label, color=None, scale="linear"):
+    reached = np.isfinite(values).sum(axis=0)
+    keep = reached > 0
+    steps, values = steps[keep], values[:, keep]
+    n_full = int(np.sum(np.isfinite(values[:, -1]))) if values.size else 0
+    note = f"n={len(values)}" + (f", {len(values) - n_full} stopped early"
+                                 if n_full < len(values) else "")
+    line, = ax.plot(steps, np.nanmean(values, axis=0), label=f"{label} ({note})", color=color)
+    ax.fill_between(steps, np.nanmin(values, axis=0), np.nanmax(values, axis=0), alpha=0.2,
                     color=line.get_color())
-    if log:
-        ax.set_yscale("log")
+    if scale == "symlog":  # duals span 0 (a variant that fixes them) to large values
+        ax.set_yscale("symlog", linthresh=1e-2)
+    elif scale != "linear":
+        ax.set_yscale(scale)
     return line
 
 
@@ -82,6 +91,8 @@ def plot_runs(run_dirs, out, diagnostics_out=None):
     ax.set_xlabel("environment steps")
     ax.set_ylabel("average evaluation return")
     ax.set_title(f"{env}: mean over seeds, min–max shaded")
+    ax.text(0.01, 0.99, "after a run stops early, the band covers the runs still going",
+            transform=ax.transAxes, va="top", fontsize=7, alpha=0.7)
     ax.legend()
     ax.grid(alpha=0.3)
     fig.tight_layout()
@@ -89,23 +100,22 @@ def plot_runs(run_dirs, out, diagnostics_out=None):
     plt.close(fig)
 
     fig, axes = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
-    panels = [("alpha", "α (KL dual)", False), ("beta", "β (entropy dual)", False),
-              ("kl_exact", "exact KL(π_θ‖π_θ̂) vs τ", True), ("entropy", "entropy estimate vs η",
-                                                              False)]
-    for ax, (column, title, log) in zip(axes.flat, panels, strict=True):
+    panels = [("alpha", "α (KL dual)", "symlog"), ("beta", "β (entropy dual)", "symlog"),
+              ("kl_exact", "exact KL(π_θ‖π_θ̂) vs τ", "log"),
+              ("entropy", "entropy estimate vs η", "linear")]
+    for ax, (column, title, scale) in zip(axes.flat, panels, strict=True):
         for variant, runs in groups.items():
             steps, values = aligned(runs, column)
-            finite = np.all(np.isfinite(values), axis=0)
-            if log:
-                values = np.maximum(values, 1e-12)
-            line = _band(ax, steps[finite], values[:, finite], variant, log=log)
+            if scale == "log":
+                values = np.where(np.isfinite(values), np.maximum(values, 1e-12), np.nan)
+            line = _band(ax, steps, values, variant, scale=scale)
             if column == "kl_exact":
                 tau = runs[0][2].get("tau")
                 if tau is not None:
                     ax.axhline(tau, ls="--", color=line.get_color(), lw=1)
             if column == "entropy":
                 _, eta = aligned(runs, "eta")
-                ax.plot(steps, eta.mean(axis=0), ls="--", color=line.get_color(), lw=1)
+                ax.plot(steps, np.nanmean(eta, axis=0), ls="--", color=line.get_color(), lw=1)
         ax.set_title(title + (" (dashed: bound)" if column in ("kl_exact", "entropy") else ""))
         ax.grid(alpha=0.3)
     for ax in axes[1]:
