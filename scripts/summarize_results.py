@@ -26,8 +26,8 @@ def describe(values):
 def main(root):
     runs = sorted(p for p in Path(root).iterdir() if (p / "progress.csv").exists())
     groups = group_runs(runs)
-    first = next(iter(groups.values()))
-    all_steps, _ = aligned(first, "eval_return_mean")
+    all_steps, _ = aligned([m for members in groups.values() for m in members],
+                           "eval_return_mean")
     # Evaluations come every eval_every steps: report the last one at or before 50k and 100k.
     marks = [int(all_steps[all_steps <= m].max()) for m in (50_000, 100_000)]
     print(f"| variant | seeds | return at {marks[0]:,} | return at {marks[1]:,} | evaluations "
