@@ -29,26 +29,15 @@
 #   Eq. 13 / 45 are chains of exactly these pieces.
 
 # %%
-import os
-import tempfile
 import time
-from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
 
 from teac_np import gradcheck, gradcheck_suite, nn
+from teac_np.notebook import savefig, setup_printing
 
-FIGDIR = Path(os.environ.get("TEAC_NP_FIGDIR") or tempfile.mkdtemp(prefix="teac_np_figures_"))
-FIGDIR.mkdir(parents=True, exist_ok=True)
-np.set_printoptions(precision=4, suppress=True, linewidth=100)
-
-
-def savefig(fig, name):
-    """Write the figure to FIGDIR (the notebook tests check every file), then show it."""
-    fig.tight_layout()
-    fig.savefig(FIGDIR / name, dpi=100)
-    plt.show()
+setup_printing()
 
 
 # %% [markdown]

@@ -27,30 +27,17 @@
 #   per backup (the bonus terms act as an extra reward, Eq. 20-21).
 
 # %%
-import os
-import tempfile
-from pathlib import Path
-
 import matplotlib.pyplot as plt
 import numpy as np
 
 from teac_np import distributions as dist
 from teac_np import losses, nn, tabular
+from teac_np.notebook import SMALL, savefig, setup_printing
 from teac_np.optim import Adam, polyak_update
 
-SMALL = os.environ.get("TEAC_NP_SMALL") == "1"
 N_MC = 20_000 if SMALL else 200_000  # Monte Carlo samples of the one-sample target
-FIGDIR = Path(os.environ.get("TEAC_NP_FIGDIR") or tempfile.mkdtemp(prefix="teac_np_figures_"))
-FIGDIR.mkdir(parents=True, exist_ok=True)
-np.set_printoptions(precision=4, suppress=True, linewidth=100)
+setup_printing()
 rng = np.random.default_rng(0)
-
-
-def savefig(fig, name):
-    """Write the figure to FIGDIR (the notebook tests check every file), then show it."""
-    fig.tight_layout()
-    fig.savefig(FIGDIR / name, dpi=100)
-    plt.show()
 
 
 # %% [markdown]

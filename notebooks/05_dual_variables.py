@@ -33,30 +33,17 @@
 # sees the exact best response of the actor; only the dual gradients are sampled.
 
 # %%
-import os
-import tempfile
-from pathlib import Path
-
 import matplotlib.pyplot as plt
 import numpy as np
 
 from teac_np import distributions as dist
 from teac_np import losses
+from teac_np.notebook import SMALL, savefig, setup_printing
 
-SMALL = os.environ.get("TEAC_NP_SMALL") == "1"
 N_ROUNDS = 300 if SMALL else 800  # dual steps per run
 N_SAMPLES = 1000  # actions per dual step (the minibatch of Eq. 47-48)
-FIGDIR = Path(os.environ.get("TEAC_NP_FIGDIR") or tempfile.mkdtemp(prefix="teac_np_figures_"))
-FIGDIR.mkdir(parents=True, exist_ok=True)
-np.set_printoptions(precision=4, suppress=True, linewidth=100)
+setup_printing()
 rng = np.random.default_rng(0)
-
-
-def savefig(fig, name):
-    """Write the figure to FIGDIR (the notebook tests check every file), then show it."""
-    fig.tight_layout()
-    fig.savefig(FIGDIR / name, dpi=100)
-    plt.show()
 
 
 # %% [markdown]

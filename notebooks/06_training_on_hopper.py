@@ -40,35 +40,17 @@ import matplotlib.pyplot as plt
 import numpy as np
 from IPython.display import Image, display
 
-import teac_np
 from teac_np.config import field_docs, make_config
+from teac_np.notebook import FIGDIR, SMALL, repo_root, savefig, setup_printing
 from teac_np.plotting import aligned, group_runs, plot_runs, read_progress
 from teac_np.train import Trainer
 
-SMALL = os.environ.get("TEAC_NP_SMALL") == "1"
-FIGDIR = Path(os.environ.get("TEAC_NP_FIGDIR") or tempfile.mkdtemp(prefix="teac_np_figures_"))
-FIGDIR.mkdir(parents=True, exist_ok=True)
 RUN_DIR = Path(tempfile.mkdtemp(prefix="teac_np_hopper_")) / "teac_seed0"
-np.set_printoptions(precision=4, suppress=True, linewidth=100)
-
-
-def savefig(fig, name):
-    """Write the figure to FIGDIR (the notebook tests check every file), then show it."""
-    fig.tight_layout()
-    fig.savefig(FIGDIR / name, dpi=100)
-    plt.show()
-
-
-def find_repo_root():
-    """The directory holding pyproject.toml: up from the working directory, else from teac_np."""
-    for start in (Path.cwd().resolve(), Path(teac_np.__file__).resolve().parent):
-        for candidate in (start, *start.parents):
-            if (candidate / "pyproject.toml").is_file() and (candidate / "teac_np").is_dir():
-                return candidate
-    return None
-
-
-ROOT = find_repo_root()
+setup_printing()
+try:
+    ROOT = repo_root()
+except FileNotFoundError:  # outside a checkout: only TEAC_NP_RESULTS_DIR can name results
+    ROOT = None
 print("repository root:", ROOT)
 print("this run writes to:", RUN_DIR)
 

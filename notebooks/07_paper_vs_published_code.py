@@ -32,7 +32,6 @@
 # seed).
 
 # %%
-import os
 import tempfile
 import time
 from pathlib import Path
@@ -44,25 +43,16 @@ from teac_np import distributions as dist
 from teac_np import gradcheck, losses
 from teac_np.agent import TEACAgent
 from teac_np.config import make_config
+from teac_np.notebook import SMALL, savefig, setup_printing
 from teac_np.optim import Adam
 from teac_np.plotting import read_progress
 from teac_np.train import Trainer
 
-SMALL = os.environ.get("TEAC_NP_SMALL") == "1"
 N_REPEATS = 300 if SMALL else 2000  # fresh noise draws for the estimator histograms
 N_DUAL_STEPS = 20_000 if SMALL else 200_000  # simulated dual updates
-FIGDIR = Path(os.environ.get("TEAC_NP_FIGDIR") or tempfile.mkdtemp(prefix="teac_np_figures_"))
-FIGDIR.mkdir(parents=True, exist_ok=True)
 RUNS = Path(tempfile.mkdtemp(prefix="teac_np_paper_vs_code_"))
-np.set_printoptions(precision=4, suppress=True, linewidth=100)
+setup_printing()
 rng = np.random.default_rng(0)
-
-
-def savefig(fig, name):
-    """Write the figure to FIGDIR (the notebook tests check every file), then show it."""
-    fig.tight_layout()
-    fig.savefig(FIGDIR / name, dpi=100)
-    plt.show()
 
 
 # %% [markdown]
