@@ -209,3 +209,14 @@ def test_train_refuses_a_directory_holding_a_run(tmp_path):
     run_tiny(tmp_path, total_steps=300)
     with pytest.raises(FileExistsError, match="--resume"):
         train.train(tiny_config(), tmp_path, progress=False)
+
+
+def test_module_colon_env_id_form_is_accepted_and_a_missing_module_refused(tmp_path):
+    from teac_np.envs import make_env
+
+    env = make_env("gymnasium.envs.mujoco:Hopper-v5")
+    assert env.spec.id == "Hopper-v5"
+    env.close()
+    with pytest.raises(EnvError, match="nosuchmodule"):
+        train.train(tiny_config(env="nosuchmodule:Foo-v0"), tmp_path / "run", progress=False)
+    assert not (tmp_path / "run").exists()
