@@ -1,0 +1,36 @@
+"""Replay a TEAC run (deterministic: same seed, same numbers) and print every update whose
+KL estimate exceeds 0.1 or that moves α by more than 1e-3.
+
+Usage: python scripts/trace_kl_spikes.py STEPS [SEED] > trace.log
+This is how results/teac_seed0_kl_spikes.log was made (STEPS 30000, SEED 0).
+"""
+import sys
+import tempfile
+
+from teac_np import train as T
+from teac_np.config import make_config
+
+
+def main(steps, seed):
+    cfg = make_config("teac", seed=seed, total_steps=steps)
+    trainer = T.Trainer(cfg, tempfile.mkdtemp(prefix="teac_trace_"))
+    agent = trainer.agent
+    update = agent.update
+
+    def traced(batch, *args, **kwargs):
+        alpha_before = agent.alpha
+        info = update(batch, *args, **kwargs)
+        if info["kl_estimate"] > 0.1 or abs(agent.alpha - alpha_before) > 1e-3:
+            _, log_std, _ = agent.actor.forward(batch[0])
+            print(f"t={trainer.t} upd={agent.n_updates} kl_est={info['kl_estimate']:.3g} "
+                  f"kl_exact={info['kl_exact']:.3g} alpha {alpha_before:.4f}->{agent.alpha:.4f} "
+                  f"minlogstd={log_std.min():.2f} entropy={info['entropy']:.2f} "
+                  f"critic_loss={info['critic_loss']:.3g}", flush=True)
+        return info
+
+    agent.update = traced
+    trainer.run(progress=False)
+
+
+if __name__ == "__main__":
+    main(int(sys.argv[1]), int(sys.argv[2]) if len(sys.argv) > 2 else 0)
