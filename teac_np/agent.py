@@ -143,7 +143,7 @@ class TEACAgent:
         """Eq. 47-49 from the log-probabilities of this batch; the logged diagnostics."""
         cfg, n = self.config, pol.n
         lp, lp_old = pol.logp[:n], pol.logp_old[:n]
-        entropy = -float(np.mean(lp))
+        entropy = -losses.mean(lp)
         eta = self._eta(entropy, pol.mu_old[:n], pol.log_std_old[:n], pol.xi[:n])
         _, grad_alpha = losses.alpha_loss(alpha, lp, lp_old, cfg.tau)
         _, grad_beta = losses.beta_loss(beta, lp, eta)
@@ -156,8 +156,8 @@ class TEACAgent:
         kl_exact = dist.gaussian_kl(pol.mu[:n], pol.log_std[:n], pol.mu_old[:n],
                                     pol.log_std_old[:n])
         return {"alpha": alpha, "beta": beta, "kl_estimate": -grad_alpha + cfg.tau,
-                "kl_exact": float(np.mean(kl_exact)), "entropy": entropy, "eta": eta,
-                "q_mean": float(np.mean(q_pi_min)), "dual_g": g_value}
+                "kl_exact": losses.mean(kl_exact), "entropy": entropy, "eta": eta,
+                "q_mean": losses.mean(q_pi_min), "dual_g": g_value}
 
     def _old_log_prob(self, u, mu_old, log_std_old, xi_old):
         """log π_θ̂ at the current actions (paper), or at its own sample (published code).
@@ -183,7 +183,7 @@ class TEACAgent:
             return self.eta_const
         if rule == "more":
             _, _, logp_old_own = dist.sample(mu_old, log_std_old, xi, self.config.squash)
-            return losses.eta_more(self.config.eta_gamma, -float(np.mean(logp_old_own)), self.e0)
+            return losses.eta_more(self.config.eta_gamma, -losses.mean(logp_old_own), self.e0)
         return losses.eta_gac(self.config.eta_gamma, entropy, self.e0)
 
     def _dual_update(self, name, value, grad, lr):

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .nn import FRESH, MLP
+from .nn import FRESH, MLP, ones
 
 LOG_2PI = float(np.log(2.0 * np.pi))
 LOG_2 = float(np.log(2.0))
@@ -25,7 +25,7 @@ LOG_2 = float(np.log(2.0))
 def _sum_last(x):
     """Σ over the last (action) axis, as a matrix-vector product: np.sum over a short axis
     costs five times as much, and these sums run on every update. (..., A) -> (...)."""
-    return x @ np.ones(x.shape[-1], x.dtype)
+    return x @ ones(x.shape[-1], x.dtype)
 
 
 def softplus(x):
@@ -184,7 +184,7 @@ class GaussianActor:
         out, net_cache = self.net.forward_in(s, work)  # (B, 2A)
         mu = out[:, : self.act_dim]
         raw = out[:, self.act_dim :]
-        log_std = np.clip(raw, self.log_std_min, self.log_std_max)
+        log_std = self._clamp(raw)
         inside = (raw > self.log_std_min) & (raw < self.log_std_max)
         return mu, log_std, (net_cache, inside)
 
@@ -192,8 +192,11 @@ class GaussianActor:
         """μ, ℓ of :meth:`forward` without a cache (the old policy, acting)."""
         out = self.net.predict(s, work)  # (B, 2A)
         mu = out[:, : self.act_dim]
-        log_std = np.clip(out[:, self.act_dim :], self.log_std_min, self.log_std_max)
-        return mu, log_std
+        return mu, self._clamp(out[:, self.act_dim :])
+
+    def _clamp(self, raw):
+        """np.clip(raw, log_std_min, log_std_max) as two ufuncs (a third of clip's call cost)."""
+        return np.minimum(np.maximum(raw, self.log_std_min), self.log_std_max)
 
     def backward(self, d_mu, d_log_std, cache, need_param_grads=True):
         """Gradients of μ and ℓ back to the parameters: returns ``(d_s, grads)``."""

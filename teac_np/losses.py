@@ -15,6 +15,12 @@ from .distributions import gaussian_entropy
 TINY = float(np.finfo(np.float64).tiny)
 
 
+def mean(x):
+    """The mean of an array as a float: np.mean's value (sum, then one correctly rounded
+    division) without its Python-level call overhead, which the update pays nine times."""
+    return float(x.sum() / x.size)
+
+
 def min_double_q(q):
     """Eq. 40 / 44: Q = min(Q_1, Q_2), element-wise over the batch.
 
@@ -22,7 +28,9 @@ def min_double_q(q):
     the smaller critic (to the first on a tie), as a subgradient of min.
     """
     first_smaller = q[0] <= q[1]
-    route = np.stack([first_smaller, ~first_smaller]).astype(q.dtype)
+    route = np.empty(q.shape, q.dtype)
+    route[0] = first_smaller  # 1 where Q_1 ≤ Q_2, else 0; the second row is its complement
+    np.subtract(1.0, route[0], out=route[1])
     return np.where(first_smaller, q[0], q[1]), {"q": route}
 
 
@@ -60,7 +68,7 @@ def actor_loss(logp, logp_old, q, alpha, beta, old_term=True):
     """
     n = logp.shape[0]
     a_old = alpha if old_term else 0.0
-    loss = float(np.mean((alpha + beta) * logp - a_old * logp_old - q))
+    loss = mean((alpha + beta) * logp - a_old * logp_old - q)
     grads = {"logp": np.full_like(logp, (alpha + beta) / n),
              "logp_old": np.full_like(logp_old, -a_old / n), "q": np.full_like(q, -1.0 / n)}
     return loss, grads
@@ -72,7 +80,7 @@ def alpha_loss(alpha, logp, logp_old, tau):
     Returns ``(loss, dL/dα)``; dL/dα = τ − mean(log π_θ − log π_θ̂) is the sample form of
     Eq. 16, the gradient of the dual function g. The log-probabilities are held fixed.
     """
-    kl_estimate = float(np.mean(logp - logp_old))
+    kl_estimate = mean(logp - logp_old)
     return -alpha * (kl_estimate - tau), tau - kl_estimate
 
 
@@ -81,7 +89,7 @@ def beta_loss(beta, logp, eta):
 
     Returns ``(loss, dL/dβ)``; dL/dβ = −η − mean log π_θ is the sample form of Eq. 17.
     """
-    mean_logp = float(np.mean(logp))
+    mean_logp = mean(logp)
     return -beta * (mean_logp + eta), -eta - mean_logp
 
 
@@ -117,8 +125,8 @@ def dual_function(alpha, beta, tau, eta, q, logp, logp_old):
     A logged diagnostic. Returns ``(g, (∂g/∂α, ∂g/∂β))``: the gradients are Eq. 16 and 17,
     ∂g/∂α = τ − E[log π − log π_old], ∂g/∂β = −η − E[log π].
     """
-    g = alpha * tau - beta * eta + float(np.mean(alpha * logp_old + q - (alpha + beta) * logp))
-    return g, (tau - float(np.mean(logp - logp_old)), -eta - float(np.mean(logp)))
+    g = alpha * tau - beta * eta + mean(alpha * logp_old + q - (alpha + beta) * logp)
+    return g, (tau - mean(logp - logp_old), -eta - mean(logp))
 
 
 def base_entropy(act_dim):

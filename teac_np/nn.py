@@ -104,8 +104,27 @@ class Workspace:
             self.arrays[full_key] = np.empty(shape, dtype)
         return self.arrays[full_key]
 
+    def views(self, flat, like):
+        """:func:`_param_views` of ``flat``; the same dict for the same array, if kept."""
+        if not self.keep:
+            return _param_views(flat, like)
+        held = self.arrays.get(("views", id(flat)))
+        if held is None or held[0] is not flat:  # held[0] keeps flat alive: ids stay unique
+            held = self.arrays[("views", id(flat))] = (flat, _param_views(flat, like))
+        return held[1]
+
 
 FRESH = Workspace(keep=False)
+_ONES = {}
+
+
+def ones(n, dtype):
+    """A read-only vector of n ones (for sums by BLAS), made once per length and type."""
+    key = (n, np.dtype(dtype))
+    if key not in _ONES:
+        _ONES[key] = np.ones(n, dtype)
+        _ONES[key].setflags(write=False)
+    return _ONES[key]
 
 
 def _relu_into(h, work, key):
@@ -213,8 +232,8 @@ class MLP:
         ``input_cols`` only (``None``: not computed, which skips the first layer's d_x).
         """
         _, act_bwd = ACTIVATIONS[self.activation]
-        views = None if grad is None else _param_views(grad, self.params)
-        ones = np.ones((1, d_out.shape[-2]), d_out.dtype)  # batch sums by BLAS: (1, B)
+        views = None if grad is None else work.views(grad, self.params)
+        row = ones(d_out.shape[-2], d_out.dtype)[None, :]  # batch sums by BLAS: (1, B)
         d_h = d_out
         for i in reversed(range(self.n_layers)):
             (x, W, _), act_cache = cache[i]
@@ -223,9 +242,9 @@ class MLP:
             elif act_cache is not None:
                 d_h = act_bwd(d_h, act_cache)
             if views is not None:
-                np.matmul(np.swapaxes(x, -1, -2), d_h, out=views[f"W{i}"])  # (K, I, O)
+                np.matmul(x.swapaxes(-1, -2), d_h, out=views[f"W{i}"])  # (K, I, O)
                 d_b = views[f"b{i}"]  # Σ_batch d_h = (1, B) @ (B, O)
-                np.matmul(ones, d_h, out=d_b.reshape(d_h.shape[:-2] + (1, d_b.shape[-1])))
+                np.matmul(row, d_h, out=d_b.reshape(d_h.shape[:-2] + (1, d_b.shape[-1])))
             if i == 0:
                 break
             d_h = _d_input(d_h, W, work.get(("d", i), d_h.shape[:-1] + W.shape[-2:-1],
@@ -281,7 +300,7 @@ def _param_views(flat, like):
 def _d_input(d_out, W, out):
     """d_x = d_out @ Wᵀ. A width-1 layer (the critics' head) makes it an outer product, which
     a broadcast multiply computes exactly, and faster than a matmul of inner size 1."""
-    W_t = np.swapaxes(W, -1, -2)  # (K, O, I)
+    W_t = W.swapaxes(-1, -2)  # (K, O, I)
     return np.multiply(d_out, W_t, out=out) if W.shape[-1] == 1 else np.matmul(d_out, W_t, out=out)
 
 
