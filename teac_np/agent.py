@@ -15,8 +15,9 @@ import numpy as np
 from . import distributions as dist
 from . import losses
 from .distributions import GaussianActor
-from .nn import TwinQ, Workspace, cache_rows
+from .nn import TwinQ, cache_rows
 from .optim import Adam, polyak_update
+from .workspace import Workspace
 
 
 class TEACAgent:

@@ -16,7 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .nn import FRESH, MLP, ones
+from .nn import MLP
+from .workspace import FRESH, ones
 
 LOG_2PI = float(np.log(2.0 * np.pi))
 LOG_2 = float(np.log(2.0))

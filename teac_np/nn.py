@@ -12,12 +12,14 @@ Shapes: ``B`` batch, ``I`` input width, ``O`` output width, ``K`` members of an 
 The layer functions are pure and written for reading. The MLP methods do the same
 arithmetic faster: they overwrite only arrays they allocated (ReLU in place, gradients
 written straight into a flat buffer), skip what the caller does not need, and, given a
-:class:`Workspace`, reuse its arrays between calls instead of allocating new ones.
+:class:`teac_np.workspace.Workspace`, reuse its arrays between calls instead of allocating new ones.
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+from .workspace import FRESH, ones, param_views
 
 # --- layers -----------------------------------------------------------------------------
 
@@ -78,53 +80,6 @@ ACTIVATIONS = {
     "relu": (relu_forward, relu_backward),
     "tanh": (tanh_forward, tanh_backward),
 }
-
-
-# --- working memory ---------------------------------------------------------------------
-
-
-class Workspace:
-    """Arrays that one call site reuses from call to call (the agent keeps one per call).
-
-    A TEAC step then allocates no large array (fresh 200 kB arrays cost page faults: about
-    0.7 ms of a 4 ms update here). What a method writes into a workspace, such as the
-    activations of a cache, is valid until the next call that uses it. ``FRESH``, a
-    workspace that keeps nothing, hands out new arrays: the public methods use it.
-    """
-
-    def __init__(self, keep=True):
-        self.keep, self.arrays = keep, {}
-
-    def get(self, key, shape, dtype):
-        """An array of this shape and type; the same one for the same request, if kept."""
-        if not self.keep:
-            return np.empty(shape, dtype)
-        full_key = (key, shape, np.dtype(dtype))
-        if full_key not in self.arrays:
-            self.arrays[full_key] = np.empty(shape, dtype)
-        return self.arrays[full_key]
-
-    def views(self, flat, like):
-        """:func:`_param_views` of ``flat``; the same dict for the same array, if kept."""
-        if not self.keep:
-            return _param_views(flat, like)
-        held = self.arrays.get(("views", id(flat)))
-        if held is None or held[0] is not flat:  # held[0] keeps flat alive: ids stay unique
-            held = self.arrays[("views", id(flat))] = (flat, _param_views(flat, like))
-        return held[1]
-
-
-FRESH = Workspace(keep=False)
-_ONES = {}
-
-
-def ones(n, dtype):
-    """A read-only vector of n ones (for sums by BLAS), made once per length and type."""
-    key = (n, np.dtype(dtype))
-    if key not in _ONES:
-        _ONES[key] = np.ones(n, dtype)
-        _ONES[key].setflags(write=False)
-    return _ONES[key]
 
 
 def _relu_into(h, work, key):
@@ -224,7 +179,7 @@ class MLP:
         if need_param_grads:
             grad = np.empty(self.flat.shape, np.result_type(self.flat, d_out, cache[0][0][0]))
         d_x = self.backward_into(d_out, cache, grad)
-        return d_x, (None if grad is None else _param_views(grad, self.params))
+        return d_x, (None if grad is None else param_views(grad, self.params))
 
     def backward_into(self, d_out, cache, grad=None, input_cols=slice(None), work=FRESH):
         """:meth:`backward` writing the parameter gradients into ``grad`` (the layout of
@@ -276,7 +231,7 @@ class MLP:
         new.sizes, new.activation, new.ensemble = self.sizes, self.activation, self.ensemble
         new.dtype, new.n_layers = self.dtype, self.n_layers
         new.flat = self.flat.copy()
-        new.params = _param_views(new.flat, self.params)
+        new.params = param_views(new.flat, self.params)
         return new
 
     def astype(self, dtype):
@@ -284,17 +239,8 @@ class MLP:
         new = self.clone()
         new.dtype = np.dtype(dtype)
         new.flat = self.flat.astype(dtype)
-        new.params = _param_views(new.flat, self.params)
+        new.params = param_views(new.flat, self.params)
         return new
-
-
-def _param_views(flat, like):
-    """Views of a flat array shaped and named as the parameter dict ``like``."""
-    views, offset = {}, 0
-    for name, p in like.items():
-        views[name] = flat[offset : offset + p.size].reshape(p.shape)
-        offset += p.size
-    return views
 
 
 def _d_input(d_out, W, out):

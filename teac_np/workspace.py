@@ -1,0 +1,63 @@
+"""Working memory for the hot path: arrays reused from call to call, and shared constants.
+
+Split from ``nn.py``: a TEAC step that allocates no large array avoids page faults (fresh
+200 kB arrays cost about 0.7 ms of a 4 ms update here).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class Workspace:
+    """Arrays that one call site reuses from call to call (the agent keeps one per call).
+
+    A TEAC step then allocates no large array (fresh 200 kB arrays cost page faults: about
+    0.7 ms of a 4 ms update here). What a method writes into a workspace, such as the
+    activations of a cache, is valid until the next call that uses it. ``FRESH``, a
+    workspace that keeps nothing, hands out new arrays: the public methods use it.
+    """
+
+    def __init__(self, keep=True):
+        self.keep, self.arrays = keep, {}
+
+    def get(self, key, shape, dtype):
+        """An array of this shape and type; the same one for the same request, if kept."""
+        if not self.keep:
+            return np.empty(shape, dtype)
+        full_key = (key, shape, np.dtype(dtype))
+        if full_key not in self.arrays:
+            self.arrays[full_key] = np.empty(shape, dtype)
+        return self.arrays[full_key]
+
+    def views(self, flat, like):
+        """:func:`param_views` of ``flat``; the same dict for the same array, if kept."""
+        if not self.keep:
+            return param_views(flat, like)
+        held = self.arrays.get(("views", id(flat)))
+        if held is None or held[0] is not flat:  # held[0] keeps flat alive: ids stay unique
+            held = self.arrays[("views", id(flat))] = (flat, param_views(flat, like))
+        return held[1]
+
+
+FRESH = Workspace(keep=False)
+_ONES = {}
+
+
+def ones(n, dtype):
+    """A read-only vector of n ones (for sums by BLAS), made once per length and type."""
+    key = (n, np.dtype(dtype))
+    if key not in _ONES:
+        _ONES[key] = np.ones(n, dtype)
+        _ONES[key].setflags(write=False)
+    return _ONES[key]
+
+
+
+def param_views(flat, like):
+    """Views of a flat array shaped and named as the parameter dict ``like``."""
+    views, offset = {}, 0
+    for name, p in like.items():
+        views[name] = flat[offset : offset + p.size].reshape(p.shape)
+        offset += p.size
+    return views
