@@ -78,7 +78,7 @@ def _write_video(path, frames):
     try:
         import imageio.v2 as imageio
     except ImportError:
-        return "cannot record video: imageio is not installed (pip install 'teac-np[video]')"
+        return "cannot record video: imageio is not installed (pip install imageio)"
     path = Path(path)
     try:
         if path.suffix.lower() == ".gif":
@@ -86,5 +86,6 @@ def _write_video(path, frames):
         else:
             imageio.mimsave(path, frames, fps=50)
     except Exception as exc:
-        return f"cannot write {path}: {type(exc).__name__}: {exc} (try a .gif path)"
+        return (f"cannot write {path}: {type(exc).__name__}: {exc} (a .gif path needs no "
+                "ffmpeg; .mp4 needs pip install -e '.[video]')")
     return f"wrote {len(frames)} frames to {path}"
