@@ -115,3 +115,17 @@ def test_derivation_page_where_it_lives_is_true(page):
         resolve(symbol)
     missing = sorted(set(tests) - defined_tests())
     assert not missing, f"{page} names undefined tests: {missing}"
+
+
+def test_every_test_path_cited_in_the_derivations_exists():
+    """References of the form ``tests/FILE.py::NAME`` in derivations/*.md name real tests."""
+    root = Path(__file__).resolve().parents[1]
+    missing = []
+    for page in sorted((root / "derivations").glob("*.md")):
+        for file, name in re.findall(r"tests/(\w+\.py)::(\w+)", page.read_text()):
+            path = root / "tests" / file
+            names = ({n.name for n in ast.walk(ast.parse(path.read_text()))
+                      if isinstance(n, ast.FunctionDef)} if path.exists() else set())
+            if name not in names:
+                missing.append(f"{page.name}: tests/{file}::{name}")
+    assert not missing, "cited tests that do not exist:\n" + "\n".join(missing)
