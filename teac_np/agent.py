@@ -156,9 +156,10 @@ class TEACAgent:
         g_value, _ = losses.dual_function(alpha, beta, cfg.tau, eta, q_pi_min, lp, lp_old)
         kl_exact = dist.gaussian_kl(pol.mu[:n], pol.log_std[:n], pol.mu_old[:n],
                                     pol.log_std_old[:n])
+        v, _ = losses.trust_entropy_value(q_pi_min, lp, lp_old, alpha, beta)  # Eq. 7
         return {"alpha": alpha, "beta": beta, "kl_estimate": -grad_alpha + cfg.tau,
                 "kl_exact": losses.mean(kl_exact), "entropy": entropy, "eta": eta,
-                "q_mean": losses.mean(q_pi_min), "dual_g": g_value}
+                "q_mean": losses.mean(q_pi_min), "v_mean": losses.mean(v), "dual_g": g_value}
 
     def _old_log_prob(self, u, mu_old, log_std_old, xi_old):
         """log π_θ̂ at the current actions (paper), or at its own sample (published code).

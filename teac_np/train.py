@@ -27,9 +27,9 @@ from .replay import ReplayBuffer
 
 CSV_COLUMNS = ("step", "wall_time", "eval_return_mean", "eval_return_std", "train_return_recent",
                "critic_loss", "actor_loss", "alpha", "beta", "kl_estimate", "kl_exact",
-               "entropy", "eta", "q_mean", "dual_g", "updates")
+               "entropy", "eta", "q_mean", "v_mean", "dual_g", "updates")
 DIAG_KEYS = ("critic_loss", "actor_loss", "alpha", "beta", "kl_estimate", "kl_exact", "entropy",
-             "eta", "q_mean", "dual_g")
+             "eta", "q_mean", "v_mean", "dual_g")
 
 
 class TrainingError(RuntimeError):

@@ -327,3 +327,14 @@ def test_eq38_eq39_eta_rules_in_the_agent(rule):
         eta = max(0.9 * (entropy - e0) + e0, e0)
     assert run.info["eta"] == pytest.approx(eta, rel=1e-12)
     assert agent.beta == pytest.approx(0.4 - agent.config.lr_beta * (entropy - eta))
+
+
+def test_eq7_agent_logs_the_trust_entropy_value():
+    """v_mean = mean(Q − (α+β) log π + α log π_θ̂) = q_mean + β·H − α·KL̂ with H = −mean log π
+    and KL̂ = mean(log π − log π_θ̂), all at ã and with this step's α, β."""
+    for variant in ("teac", "sac", "trust-region"):
+        agent = make_agent(variant)
+        info = agent.update(make_batch(), xi=noise())
+        expected = (info["q_mean"] + info["beta"] * info["entropy"]
+                    - info["alpha"] * info["kl_estimate"])
+        assert info["v_mean"] == pytest.approx(expected, rel=1e-9, abs=1e-9), variant
