@@ -201,6 +201,11 @@ class TEACAgent:
 
     # --- state for checkpoints -----------------------------------------------------------
 
+    def _named_optimizers(self):
+        """(checkpoint prefix, Adam) for the actor, the critics and any dual optimisers."""
+        return [("actor_opt", self.actor_opt), ("critic_opt", self.critic_opt),
+                *((f"{k}_opt", o) for k, o in self._dual_opts.items())]
+
     def state(self):
         """Every array and counter that defines the agent, as a flat dict of arrays."""
         out = {
@@ -209,8 +214,7 @@ class TEACAgent:
             "duals": np.array([self.alpha, self.beta], dtype=np.float64),
             "n_updates": np.array(self.n_updates, dtype=np.int64),
         }
-        for prefix, opt in (("actor_opt", self.actor_opt), ("critic_opt", self.critic_opt),
-                            *((f"{k}_opt", o) for k, o in self._dual_opts.items())):
+        for prefix, opt in self._named_optimizers():
             for key, value in opt.state().items():
                 out[f"{prefix}.{key}"] = value
         for key, opt in self._dual_opts.items():
@@ -223,8 +227,7 @@ class TEACAgent:
             getattr(self, name).flat[...] = state[name]
         self.alpha, self.beta = (float(v) for v in state["duals"])
         self.n_updates = int(state["n_updates"])
-        for prefix, opt in (("actor_opt", self.actor_opt), ("critic_opt", self.critic_opt),
-                            *((f"{k}_opt", o) for k, o in self._dual_opts.items())):
+        for prefix, opt in self._named_optimizers():
             opt.load_state({k: state[f"{prefix}.{k}"] for k in ("m", "v", "t")})
         for key, opt in self._dual_opts.items():
             opt.params[...] = state[f"{key}_opt.params"]

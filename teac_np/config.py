@@ -11,7 +11,7 @@ import ast
 import dataclasses
 import inspect
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 VARIANTS = ("teac", "sac", "trust-region", "published-code")
 ETA_RULES = ("constant", "more", "gac")
@@ -209,5 +209,4 @@ def validate(config):
     return config
 
 
-__all__ = ["TEACConfig", "make_config", "from_dict", "validate", "field_docs", "VARIANTS",
-           "field"]
+__all__ = ["TEACConfig", "make_config", "from_dict", "validate", "field_docs", "VARIANTS"]

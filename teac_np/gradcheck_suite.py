@@ -12,6 +12,7 @@ import numpy as np
 from . import distributions as dist
 from . import nn
 from .gradcheck import check_grad, vjp_check
+from .losses_checks import LOSS_CHECKS
 
 F64 = np.float64
 
@@ -187,12 +188,7 @@ FOUNDATION_CHECKS = [check_linear, check_activations, check_mlp, check_twin_q,
 
 def run_all(seed=0):
     """Every registered check, in order."""
-    checks = list(FOUNDATION_CHECKS)
-    try:
-        from .losses_checks import LOSS_CHECKS
-    except ImportError:
-        LOSS_CHECKS = []
-    checks += LOSS_CHECKS
+    checks = FOUNDATION_CHECKS + LOSS_CHECKS
     results = []
     for check in checks:
         results += check(np.random.default_rng(seed))

@@ -48,8 +48,8 @@ def aligned(runs, column):
     """
     steps = np.array(sorted(set().union(*(prog["step"].tolist() for _, prog, _ in runs))))
     values = np.full((len(runs), len(steps)), np.nan)
+    index = {s: i for i, s in enumerate(steps.tolist())}
     for r, (_, prog, _) in enumerate(runs):
-        index = {s: i for i, s in enumerate(steps.tolist())}
         for s, v in zip(prog["step"].tolist(), prog[column], strict=True):
             values[r, index[s]] = v
     return steps, values
