@@ -1,6 +1,7 @@
 """``teac-np bench``: env-steps/s of TEAC at the paper's settings (Table 1: Hopper-v5, batch
 100, hidden (256, 256), float32, one update per step), the time of each phase of Algorithm 1,
-the matmul FLOP ceiling, the buffer's memory, and SAC in SB3 (PyTorch) and SBX (JAX).
+the matmul FLOP ceiling, the buffer's memory, SAC in SB3 (PyTorch) and SBX (JAX), and the
+floor under a step's time (``bench_floor``).
 
 Every number is measured in this run. Phases are timed inside the real ``TEACAgent.update``,
 which runs Algorithm 1 as one method per phase: :func:`phase_clocks` puts a clock on each.
@@ -19,7 +20,7 @@ from contextlib import contextmanager
 import numpy as np
 from threadpoolctl import threadpool_info, threadpool_limits
 
-from . import bench_peers
+from . import bench_floor, bench_peers
 from .agent import TEACAgent
 from .config import make_config
 from .replay import ReplayBuffer
@@ -146,13 +147,16 @@ def measure_teac(threads, steps, seed, batch_size):
         parts, obs = time_loop(env, agent, buffer, rng, obs, steps, batch_size)
         phases, timed_s, bare_s = time_phases(agent, buffer, rng, PHASE_UPDATES, batch_size)
         gflops = bench_peers.matmul_gflops()
+        per_step = {k: v / steps for k, v in parts.items()}
+        rest = sum(per_step[k] for k in ("act", "env", "add", "sample"))
+        floor = bench_floor.measure_floor(agent, buffer.sample(batch_size, rng), rest)
         env.close()
     moments = [arr for opt in (agent.critic_opt, agent.actor_opt) for arr in (opt.m, opt.v)]
-    per_step = {k: v / steps for k, v in parts.items()}
     return {"threads": threads, "steps_per_s": steps / parts["total"], "per_step": per_step,
             "dims": (agent.obs_dim, agent.act_dim),
             "params": (agent.actor.flat.size, agent.critic.flat.size),
             "phases": phases, "timed_update_s": timed_s, "bare_update_s": bare_s, "gflops": gflops,
+            "floor": floor,
             "subnormal": (sum(_subnormal(arr) for arr in moments), sum(a.size for a in moments)),
             "n_updates": agent.n_updates}
 
@@ -231,7 +235,7 @@ def print_memory(obs_dim, act_dim, config):
 
 
 def run_bench(args):
-    """Measure and print sections 1-5; returns 0."""
+    """Measure and print sections 1-6; returns 0."""
     config = make_config()
     threads = {"1": [1], "2": [2], "both": [1, 2]}[str(args.threads)]
     print_header(config, args.steps)
@@ -247,7 +251,9 @@ def run_bench(args):
         bench_peers.print_peers(peers, {r["threads"]: r["steps_per_s"] for r in results},
                                 results[0]["params"], args.steps)
     else:
+        peers = []
         print("\n5. Peers: skipped (--no-peers)")
+    bench_floor.print_floor(results, peers)
     print("\nload average at the end (1, 5, 15 min): "
           + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
     return 0

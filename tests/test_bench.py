@@ -3,7 +3,7 @@
 
 import numpy as np
 
-from teac_np import bench, bench_peers
+from teac_np import bench, bench_floor, bench_peers
 from teac_np.agent import TEACAgent
 from teac_np.config import make_config
 from teac_np.replay import ReplayBuffer
@@ -42,3 +42,43 @@ def test_phase_clocks_time_every_phase_and_leave_the_agent_unchanged():
     assert sum(per_phase.values()) <= timed
     for _, method, _ in bench.PHASES:  # the clocks are removed again
         assert method not in vars(agent)
+
+
+def _tiny_agent_and_batch():
+    config = make_config(hidden=(16, 16), batch_size=8)
+    agent = TEACAgent(5, 2, config, np.random.default_rng(0))
+    rng = np.random.default_rng(1)
+    s, s2 = rng.standard_normal((2, 8, 5)).astype(np.float32)
+    a, r = rng.uniform(-1, 1, (8, 2)).astype(np.float32), rng.standard_normal(8).astype(np.float32)
+    batch = (s, a, r, s2, np.zeros(8, np.float32))
+    return agent, batch
+
+
+def test_floor_records_every_product_of_one_update_and_restores_matmul():
+    agent, batch = _tiny_agent_and_batch()
+    real = np.matmul
+    calls = bench_floor.record_matmuls(agent, batch)
+    assert np.matmul is real
+    assert agent.n_updates == 1  # the recorded call is a real update
+    shapes = [(a.shape, b.shape) for a, b in calls]
+    assert shapes[0] == ((16, 5), (5, 16))  # π_θ on [s; s'] (2N = 16 rows) comes first
+    assert ((2, 8, 16), (2, 16, 16)) in shapes  # the stacked critics' hidden layer
+    assert ((16, 16), (16, 4)) in shapes  # the actor's heads, 2N rows
+    # d_x = d_h @ Wᵀ keeps its transposed operand: a replay has the layouts of the update
+    assert any(b.ndim >= 2 and b.flags.f_contiguous and not b.flags.c_contiguous
+               for _, b in calls)
+    # the wrapper is removed even when the update raises
+    bad = (batch[0][:, :3], *batch[1:])
+    try:
+        bench_floor.record_matmuls(agent, bad)
+    except ValueError:
+        pass
+    assert np.matmul is real
+
+
+def test_floor_optimizer_timing_leaves_the_agent_unchanged():
+    agent, _ = _tiny_agent_and_batch()
+    before = {k: np.copy(v) for k, v in agent.state().items()}
+    assert bench_floor.time_optimizer(agent, repeats=3) > 0
+    after = agent.state()
+    assert all(np.array_equal(before[k], after[k]) for k in before)
