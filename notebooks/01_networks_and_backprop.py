@@ -34,7 +34,7 @@ import time
 import matplotlib.pyplot as plt
 import numpy as np
 
-from teac_np import gradcheck, gradcheck_suite, nn
+from teac_np import gradcheck, gradcheck_suite, layers, nn
 from teac_np.notebook import savefig, setup_printing
 
 setup_printing()
@@ -52,7 +52,7 @@ rng = np.random.default_rng(0)
 x = rng.standard_normal((4, 3))  # (B, I)
 W = rng.standard_normal((3, 2))  # (I, O)
 b = np.array([0.5, -1.0])  # (O,)
-out, lin_cache = nn.linear_forward(x, W, b)
+out, lin_cache = layers.linear_forward(x, W, b)
 print("out = x W + b, shape", out.shape)
 print(out)
 
@@ -64,7 +64,7 @@ print(out)
 
 # %%
 d_out = rng.standard_normal(out.shape)  # (B, O)
-d_x, d_W, d_b = nn.linear_backward(d_out, lin_cache)
+d_x, d_W, d_b = layers.linear_backward(d_out, lin_cache)
 for name, package, formula in [("d_x = d_out Wᵀ", d_x, d_out @ W.T),
                                ("d_W = xᵀ d_out", d_W, x.T @ d_out),
                                ("d_b = Σ_rows d_out", d_b, d_out.sum(axis=0))]:
@@ -199,11 +199,11 @@ savefig(fig, "01_fd_step_size.png")
 
 # %%
 x_kink = np.array([3e-7, 0.4])
-_, relu_mask = nn.relu_forward(x_kink)
+_, relu_mask = layers.relu_forward(x_kink)
 g_kink = np.ones_like(x_kink)
 kink_row = gradcheck.check_grad("relu at a kink d_x",
-                                lambda: float(np.sum(nn.relu_forward(x_kink)[0] * g_kink)),
-                                x_kink, nn.relu_backward(g_kink, relu_mask))
+                                lambda: float(np.sum(layers.relu_forward(x_kink)[0] * g_kink)),
+                                x_kink, layers.relu_backward(g_kink, relu_mask))
 print("passed:", kink_row.passed)
 print(kink_row.message())
 

@@ -221,6 +221,21 @@ class TEACAgent:
             out[f"{key}_opt.params"] = opt.params
         return out
 
+    def upgrade_format_1(self, state):
+        """A format-1 checkpoint's state with the critics' arrays in today's layout.
+
+        Format 1 laid each critic layer out as both members' W_i, then both b_i; now each
+        member's ``[W_i; b_i]`` is one block (``MLP.layout_views``). Values are unchanged.
+        """
+        net, out = self.critic.net, dict(state)
+        for key in ("critic", "critic_target", "critic_opt.m", "critic_opt.v"):
+            old, offset = np.asarray(state[key]), 0
+            out[key] = np.empty_like(old)
+            for view in net.layout_views(out[key])[0].values():
+                view[...] = old[offset : offset + view.size].reshape(view.shape)
+                offset += view.size
+        return out
+
     def load_state(self, state):
         """Restore from :meth:`state` (shapes are checked by the checkpoint loader)."""
         for name in ("actor", "old_actor", "critic", "critic_target"):

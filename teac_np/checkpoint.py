@@ -15,7 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-FORMAT = "teac-np-checkpoint-1"
+FORMAT = "teac-np-checkpoint-2"
+# Format 1 differs only in the order of the twin critics' flat parameters (both members' W_i,
+# then both b_i); readers rearrange it with ``TEACAgent.upgrade_format_1``.
+FORMAT_1 = "teac-np-checkpoint-1"
 
 
 class CheckpointError(ValueError):
@@ -77,8 +80,8 @@ def load(path):
         meta = json.loads(str(arrays.pop("__meta__")))
     except json.JSONDecodeError as exc:
         raise CheckpointError(f"{path} has unreadable metadata: {exc}") from exc
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        raise CheckpointError(f"{path} is not a {FORMAT} file")
+    if not isinstance(meta, dict) or meta.get("format") not in (FORMAT, FORMAT_1):
+        raise CheckpointError(f"{path} is not a {FORMAT} (or {FORMAT_1}) file")
     return arrays, meta
 
 

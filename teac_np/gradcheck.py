@@ -30,20 +30,21 @@ def relative_error(analytic, numeric):
 def numerical_grad(f, x, h=1e-6):
     """Centred differences of the scalar function ``f()`` with respect to array ``x``.
 
-    ``x`` is perturbed in place (and restored), so ``f`` may close over it.
+    ``x`` is perturbed in place (and restored), so ``f`` may close over it; it may be a
+    non-contiguous view (a network's weights inside its ``[W; b]`` block), so elements are
+    addressed by index, never through a reshaped copy.
     """
     if x.dtype != np.float64:
         raise TypeError(f"gradient checks run in float64, got {x.dtype}")
     grad = np.zeros_like(x)
-    flat_x, flat_g = x.reshape(-1), grad.reshape(-1)
-    for i in range(flat_x.size):
-        old = flat_x[i]
-        flat_x[i] = old + h
+    for idx in np.ndindex(x.shape):
+        old = x[idx]
+        x[idx] = old + h
         f_plus = float(f())
-        flat_x[i] = old - h
+        x[idx] = old - h
         f_minus = float(f())
-        flat_x[i] = old
-        flat_g[i] = (f_plus - f_minus) / (2.0 * h)
+        x[idx] = old
+        grad[idx] = (f_plus - f_minus) / (2.0 * h)
     return grad
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import distributions as dist
-from . import nn
+from . import layers, nn
 from .gradcheck import check_grad, vjp_check
 from .losses_checks import LOSS_CHECKS
 
@@ -27,9 +27,9 @@ def check_linear(rng):
     g = rng.standard_normal((4, 5))
 
     def f():
-        return np.sum(nn.linear_forward(x, W, b)[0] * g)
+        return np.sum(layers.linear_forward(x, W, b)[0] * g)
 
-    d_x, d_W, d_b = nn.linear_backward(g, nn.linear_forward(x, W, b)[1])
+    d_x, d_W, d_b = layers.linear_backward(g, layers.linear_forward(x, W, b)[1])
     return [check_grad("linear d_x", f, x, d_x), check_grad("linear d_W", f, W, d_W),
             check_grad("linear d_b", f, b, d_b)]
 
@@ -37,7 +37,7 @@ def check_linear(rng):
 def check_activations(rng):
     out = []
     for name in ("relu", "tanh"):
-        fwd, bwd = nn.ACTIVATIONS[name]
+        fwd, bwd = layers.ACTIVATIONS[name]
         x = _away_from_zero(rng, (4, 5))
         g = rng.standard_normal((4, 5))
         d_x = bwd(g, fwd(x)[1])

@@ -1,85 +1,28 @@
-"""Hand-written layers and multilayer perceptrons with explicit backward passes.
+"""Multilayer perceptrons and the twin critics, with explicit backward passes.
 
-Every forward function returns ``(output, cache)`` and every backward function takes
-``(d_output, cache)``. The cache is *returned*, never stored on a layer: one TEAC update
-runs the same critic on replay actions and on policy actions, and the actor step needs the
-critic's gradient with respect to its input action while its parameter gradients are
-discarded (see ``derivations/mlp_backprop.md``).
+As for the layers of ``teac_np.layers``, every forward returns ``(output, cache)`` and
+every backward takes ``(d_output, cache)``: the cache is *returned*, never stored, because
+one TEAC update runs the same critic on replay actions and on policy actions, and needs the
+critic's gradient with respect to its input action without its parameter gradients.
 
 Shapes: ``B`` batch, ``I`` input width, ``O`` output width, ``K`` members of an ensemble
 (twin critics are an ensemble of ``K = 2`` networks that share their input).
 
-The layer functions are pure and written for reading. The MLP methods do the same
-arithmetic faster: they overwrite only arrays they allocated (ReLU in place, gradients
-written straight into a flat buffer), skip what the caller does not need, and, given a
-:class:`teac_np.workspace.Workspace`, reuse its arrays between calls instead of allocating new ones.
+The layer functions are pure and written for reading. The MLP methods do their arithmetic
+faster: they overwrite only arrays they allocated (ReLU in place, gradients written
+straight into a flat buffer), add a hidden layer's bias as the weight row of a
+column of ones (``derivations/mlp_backprop.md``), skip what the caller does not need, and,
+given a :class:`teac_np.workspace.Workspace`, reuse its arrays instead of allocating new ones.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .workspace import FRESH, ones, param_views
+from .layers import ACTIVATIONS
+from .workspace import FRESH, ones
 
-# --- layers -----------------------------------------------------------------------------
-
-
-def linear_forward(x, W, b):
-    """Affine map ``out = x @ W + b``.
-
-    x: (B, I) or (K, B, I); W: (I, O) or (K, I, O); b: (O,) or (K, 1, O).
-    Returns out: (B, O) or (K, B, O), and the cache ``(x, W, b)``.
-    """
-    out = x @ W
-    out += b
-    return out, (x, W, b)
-
-
-def linear_backward(d_out, cache, need_param_grads=True):
-    """Backward of :func:`linear_forward`.
-
-    d_out: same shape as the forward output. Returns ``(d_x, d_W, d_b)`` with the shapes of
-    ``x``, ``W`` and ``b``; ``d_W`` and ``d_b`` are ``None`` when ``need_param_grads`` is
-    false. When a 2-D ``x`` was broadcast against an ensemble ``W``, ``d_x`` sums the
-    members' contributions, as the chain rule requires for a shared input.
-    """
-    x, W, b = cache
-    d_x = d_out @ np.swapaxes(W, -1, -2)
-    if d_x.ndim > x.ndim:
-        d_x = d_x.sum(axis=0)
-    if not need_param_grads:
-        return d_x, None, None
-    d_W = np.swapaxes(x, -1, -2) @ d_out
-    d_b = d_out.sum(axis=-2).reshape(b.shape)
-    return d_x, d_W, d_b
-
-
-def relu_forward(x):
-    """ReLU, ``max(x, 0)``. Returns out (same shape as x) and the cache (the mask x > 0)."""
-    mask = x > 0
-    return x * mask, mask
-
-
-def relu_backward(d_out, cache):
-    """Backward of ReLU: the gradient passes where the input was positive."""
-    return d_out * cache
-
-
-def tanh_forward(x):
-    """Hyperbolic tangent. Returns out and the cache (the output itself)."""
-    out = np.tanh(x)
-    return out, out
-
-
-def tanh_backward(d_out, cache):
-    """Backward of tanh: ``d_x = d_out * (1 - tanh(x)^2)``."""
-    return d_out * (1.0 - cache * cache)
-
-
-ACTIVATIONS = {
-    "relu": (relu_forward, relu_backward),
-    "tanh": (tanh_forward, tanh_backward),
-}
+# --- hot-path helpers -------------------------------------------------------------------
 
 
 def _relu_into(h, work, key):
@@ -88,6 +31,14 @@ def _relu_into(h, work, key):
     mask = np.greater(h, 0, out=work.get(key, h.shape, h.dtype))
     h *= mask  # the same numbers as h * (h > 0)
     return mask
+
+
+def with_ones(x, work):
+    """``[x, 1]``: x (..., B, I) with a column of ones appended, in ``work``. (..., B, I + 1)"""
+    out = work.get(("x1",), x.shape[:-1] + (x.shape[-1] + 1,), x.dtype)
+    out[..., :-1] = x
+    out[..., -1] = 1.0
+    return out
 
 
 # --- parameters -------------------------------------------------------------------------
@@ -122,19 +73,34 @@ class MLP:
         self.activation = activation
         self.ensemble = ensemble
         self.dtype = np.dtype(dtype)
-        layout = _layer_shapes(self.sizes, ensemble)
-        total = sum(int(np.prod(shape)) for _, shape, _ in layout)
-        self.flat = np.empty(total, dtype=self.dtype)
-        self.params = {}
-        offset = 0
-        for name, shape, fan_in in layout:
-            size = int(np.prod(shape))
-            view = self.flat[offset : offset + size].reshape(shape)
-            bound = 1.0 / np.sqrt(fan_in)
-            view[...] = rng.uniform(-bound, bound, size=shape)
-            self.params[name] = view
-            offset += size
         self.n_layers = len(self.sizes) - 1
+        lead = () if ensemble is None else (ensemble,)
+        total = sum(int(np.prod(lead + (i + 1, o)))
+                    for i, o in zip(self.sizes[:-1], self.sizes[1:], strict=True))
+        self.flat = np.empty(total, dtype=self.dtype)
+        self.params, self.blocks = self.layout_views(self.flat)
+        for name, shape, fan_in in _layer_shapes(self.sizes, ensemble):  # PyTorch's order
+            bound = 1.0 / np.sqrt(fan_in)
+            self.params[name][...] = rng.uniform(-bound, bound, size=shape)
+
+    def layout_views(self, flat):
+        """Views of a flat array laid out as ``self.flat``: ``(params, blocks)``.
+
+        Layer i is one block ``[W_i; b_i]`` of shape (I + 1, O), or (K, I + 1, O) for an
+        ensemble: the bias is the weight row of a constant input 1, so ``[x, 1] @ block``
+        is ``x @ W + b`` in one matmul. ``params`` names the views ``W_i`` (the first I
+        rows) and ``b_i`` (the last row: (O,), or (K, 1, O)).
+        """
+        params, blocks, offset = {}, [], 0
+        lead = () if self.ensemble is None else (self.ensemble,)
+        for i, (fan_in, fan_out) in enumerate(zip(self.sizes[:-1], self.sizes[1:], strict=True)):
+            shape = lead + (fan_in + 1, fan_out)
+            block = flat[offset : offset + int(np.prod(shape))].reshape(shape)
+            params[f"W{i}"] = block[..., :fan_in, :]
+            params[f"b{i}"] = block[fan_in] if self.ensemble is None else block[:, fan_in:, :]
+            blocks.append(block)
+            offset += block.size
+        return params, blocks
 
     def forward(self, x):
         """x: (B, I) or (K, B, I) -> out: (B, O) or (K, B, O); and the cache."""
@@ -146,20 +112,33 @@ class MLP:
 
     def forward_in(self, x, work, keep_cache=True):
         """:meth:`forward` with the hidden activations (and ReLU masks) kept in ``work``."""
-        caches, h = [], x
-        for i in range(self.n_layers):
+        return self.forward_ones(with_ones(x, work), work, keep_cache)
+
+    def forward_ones(self, x1, work, keep_cache=True):
+        """:meth:`forward_in` of an input that already ends in a column of ones (B, I + 1).
+
+        Each hidden layer writes ``[h, 1]`` into one workspace array: the next layer's input
+        with its ones column, so no layer adds a bias. A cache entry is ``((x1, W, b),
+        activation cache)`` with x1 the layer's input and its ones column.
+        """
+        caches, h = [], x1
+        for i, block in enumerate(self.blocks):
             W, b = self.params[f"W{i}"], self.params[f"b{i}"]
-            out = None  # a hidden layer's x @ W + b goes into the workspace
-            if i < self.n_layers - 1:
-                lead = W.shape[:-2] if W.ndim > h.ndim else h.shape[:-2]
-                out = work.get(("h", i), lead + (h.shape[-2], W.shape[-1]), np.result_type(h, W))
-            h_in, h = h, np.matmul(h, W, out=out)
-            h += b
-            act_cache = None  # after the activation, h holds its output
-            if i == self.n_layers - 1:
-                pass
-            elif self.activation == "tanh":
-                act_cache = np.tanh(h, out=h)
+            h_in, width = h, block.shape[-1]
+            if i == self.n_layers - 1:  # the head adds its bias: a narrow matmul (width 2A
+                h = np.matmul(h_in[..., :-1], W)  # or 1) would sum it in another order
+                h += b
+                if keep_cache:
+                    caches.append(((h_in, W, b), None))
+                break
+            lead = block.shape[:-2] if block.ndim > h_in.ndim else h_in.shape[:-2]
+            h = work.get(("h", i), lead + (h_in.shape[-2], width + 1), np.result_type(h_in, block))
+            h[..., width] = 1.0
+            np.matmul(h_in, block, out=h[..., :width])
+            act_cache = None  # after the activation, h holds its output (and the ones)
+            if self.activation == "tanh":
+                act_cache = h
+                np.tanh(h[..., :width], out=h[..., :width])
             elif keep_cache:
                 act_cache = _relu_into(h, work, ("mask", i))
             else:
@@ -179,44 +158,48 @@ class MLP:
         if need_param_grads:
             grad = np.empty(self.flat.shape, np.result_type(self.flat, d_out, cache[0][0][0]))
         d_x = self.backward_into(d_out, cache, grad)
-        return d_x, (None if grad is None else param_views(grad, self.params))
+        return d_x, (None if grad is None else self.layout_views(grad)[0])
 
     def backward_into(self, d_out, cache, grad=None, input_cols=slice(None), work=FRESH):
         """:meth:`backward` writing the parameter gradients into ``grad`` (the layout of
         ``flat``; ``None``: not computed) and returning the gradient of the input columns
         ``input_cols`` only (``None``: not computed, which skips the first layer's d_x).
+
+        ``d_h @ blockᵀ`` is the gradient of a hidden layer's ``[h, 1]``; its last column,
+        the ones', is never read. (``[x, 1]ᵀ @ d_h`` would give ``[d_W; d_b]`` in one matmul,
+        but sums d_b in another order than ``1ᵀ d_h``: the two are kept apart.)
         """
         _, act_bwd = ACTIVATIONS[self.activation]
-        views = None if grad is None else work.views(grad, self.params)
+        views = None if grad is None else work.views(grad, self.layout_views)[0]
         row = ones(d_out.shape[-2], d_out.dtype)[None, :]  # batch sums by BLAS: (1, B)
         d_h = d_out
         for i in reversed(range(self.n_layers)):
-            (x, W, _), act_cache = cache[i]
+            (x1, W, _), act_cache = cache[i]
             if act_cache is not None and self.activation == "relu":
                 d_h *= act_cache  # never the output layer: d_h is an array of this loop
             elif act_cache is not None:
                 d_h = act_bwd(d_h, act_cache)
+            d_h = d_h[..., : W.shape[-1]]  # (K, B, O): without the ones column's gradient
             if views is not None:
-                np.matmul(x.swapaxes(-1, -2), d_h, out=views[f"W{i}"])  # (K, I, O)
+                np.matmul(x1[..., :-1].swapaxes(-1, -2), d_h, out=views[f"W{i}"])  # (K, I, O)
                 d_b = views[f"b{i}"]  # Σ_batch d_h = (1, B) @ (B, O)
                 np.matmul(row, d_h, out=d_b.reshape(d_h.shape[:-2] + (1, d_b.shape[-1])))
             if i == 0:
                 break
-            d_h = _d_input(d_h, W, work.get(("d", i), d_h.shape[:-1] + W.shape[-2:-1],
-                                              np.result_type(d_h, W)))
+            block = self.blocks[i]
+            d_h = _d_input(d_h, block, work.get(("d", i), d_h.shape[:-1] + block.shape[-2:-1],
+                                                  np.result_type(d_h, block)))
         if input_cols is None:
             return None
         d_x = _d_input(d_h, W[..., input_cols, :], None)
-        return d_x.sum(axis=0) if d_x.ndim > x.ndim else d_x  # a shared input: Σ members
+        return d_x.sum(axis=0) if d_x.ndim > x1.ndim else d_x  # a shared input: Σ members
 
     def flatten_grads(self, grads, out=None):
-        """Concatenate a gradient dict in the order of ``flat``: (P,)."""
+        """A gradient dict written in the layout of ``flat``: (P,)."""
         if out is None:
             out = np.empty_like(self.flat)
-        offset = 0
-        for name, p in self.params.items():
-            out[offset : offset + p.size] = grads[name].reshape(-1)
-            offset += p.size
+        for name, view in self.layout_views(out)[0].items():
+            view[...] = grads[name]
         return out
 
     def copy_from(self, other):
@@ -231,7 +214,7 @@ class MLP:
         new.sizes, new.activation, new.ensemble = self.sizes, self.activation, self.ensemble
         new.dtype, new.n_layers = self.dtype, self.n_layers
         new.flat = self.flat.copy()
-        new.params = param_views(new.flat, self.params)
+        new.params, new.blocks = new.layout_views(new.flat)
         return new
 
     def astype(self, dtype):
@@ -239,7 +222,7 @@ class MLP:
         new = self.clone()
         new.dtype = np.dtype(dtype)
         new.flat = self.flat.astype(dtype)
-        new.params = param_views(new.flat, self.params)
+        new.params, new.blocks = new.layout_views(new.flat)
         return new
 
 
@@ -264,6 +247,11 @@ def cache_rows(cache, start, stop):
             act_cache = act_cache[..., rows, :]
         out.append(((x, W, b), act_cache))
     return out
+
+
+def _state_action_ones(s, a):
+    """The critics' input ``[s, a, 1]`` (with the ones column of the biases). (B, S + A + 1)"""
+    return np.concatenate([s, a, ones(s.shape[0], s.dtype)[:, None]], axis=-1)
 
 
 # --- the Q network ----------------------------------------------------------------------
@@ -295,13 +283,12 @@ class TwinQ:
 
     def forward_in(self, s, a, work):
         """:meth:`forward` with the hidden activations kept in ``work``."""
-        x = np.concatenate([s, a], axis=-1)  # (B, obs_dim + act_dim)
-        out, cache = self.net.forward_in(x, work)  # (2, B, 1)
+        out, cache = self.net.forward_ones(_state_action_ones(s, a), work)  # (2, B, 1)
         return out[..., 0], cache
 
     def predict(self, s, a, work=FRESH):
         """q: (2, B) as :meth:`forward` gives it, without a cache (the target critics)."""
-        return self.net.predict(np.concatenate([s, a], axis=-1), work)[..., 0]
+        return self.net.forward_ones(_state_action_ones(s, a), work, keep_cache=False)[0][..., 0]
 
     def backward(self, d_q, cache, need_param_grads=True):
         """d_q: (2, B). Returns ``(d_s, d_a, grads)``; d_a: (B, act_dim)."""

@@ -209,12 +209,15 @@ class Trainer:
                 "exact_episode": "env.sim_state" in arrays}
         checkpoint.save(self.out / "checkpoint.npz", arrays, meta)
 
-    def load(self, arrays, path="checkpoint"):
+    def load(self, arrays, path="checkpoint", fmt=checkpoint.FORMAT):
+        """Restore from a checkpoint's arrays (checked first) of format ``fmt``."""
         expected = self._state()
         for key in [k for k in expected if k.startswith("buffer.") and k != "buffer.ptr"]:
             expected[key] = (None, *expected[key].shape[1:])
         expected["loop.recent"] = (None,)
         checkpoint.check_against(arrays, expected, path)
+        if fmt == checkpoint.FORMAT_1:
+            arrays = self.agent.upgrade_format_1(arrays)
         self.agent.load_state(arrays)
         self.buffer.load_state(arrays)
         self.obs = arrays["loop.obs"].copy()
@@ -282,7 +285,7 @@ def resume(run_dir, total_steps=None):
         raise checkpoint.CheckpointError(
             f"{path} was written for observation/action dimensions {dims}, but {config.env} has "
             f"{(trainer.agent.obs_dim, trainer.agent.act_dim)}")
-    trainer.load(arrays, str(path))
+    trainer.load(arrays, str(path), meta["format"])
     trainer.last_info = {k: float(v) for k, v in dict(meta.get("last_info", {})).items()}
     return trainer
 

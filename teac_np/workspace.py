@@ -30,13 +30,13 @@ class Workspace:
             self.arrays[full_key] = np.empty(shape, dtype)
         return self.arrays[full_key]
 
-    def views(self, flat, like):
-        """:func:`param_views` of ``flat``; the same dict for the same array, if kept."""
+    def views(self, flat, make):
+        """``make(flat)``, views of a flat array; the same views for the same array, if kept."""
         if not self.keep:
-            return param_views(flat, like)
+            return make(flat)
         held = self.arrays.get(("views", id(flat)))
         if held is None or held[0] is not flat:  # held[0] keeps flat alive: ids stay unique
-            held = self.arrays[("views", id(flat))] = (flat, param_views(flat, like))
+            held = self.arrays[("views", id(flat))] = (flat, make(flat))
         return held[1]
 
 
@@ -51,13 +51,3 @@ def ones(n, dtype):
         _ONES[key] = np.ones(n, dtype)
         _ONES[key].setflags(write=False)
     return _ONES[key]
-
-
-
-def param_views(flat, like):
-    """Views of a flat array shaped and named as the parameter dict ``like``."""
-    views, offset = {}, 0
-    for name, p in like.items():
-        views[name] = flat[offset : offset + p.size].reshape(p.shape)
-        offset += p.size
-    return views

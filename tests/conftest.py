@@ -10,15 +10,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from teac_np import nn
+from teac_np import layers
 
 
 def hidden_preactivations(net, x):
     """The pre-activation of every hidden layer of ``net`` (an ``nn.MLP``) on input ``x``."""
-    act_fwd, _ = nn.ACTIVATIONS[net.activation]
+    act_fwd, _ = layers.ACTIVATIONS[net.activation]
     pres, h = [], x
     for i in range(net.n_layers - 1):
-        h, _ = nn.linear_forward(h, net.params[f"W{i}"], net.params[f"b{i}"])
+        h, _ = layers.linear_forward(h, net.params[f"W{i}"], net.params[f"b{i}"])
         pres.append(h)
         h, _ = act_fwd(h)
     return pres

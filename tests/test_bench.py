@@ -61,8 +61,8 @@ def test_floor_records_every_product_of_one_update_and_restores_matmul():
     assert np.matmul is real
     assert agent.n_updates == 1  # the recorded call is a real update
     shapes = [(a.shape, b.shape) for a, b in calls]
-    assert shapes[0] == ((16, 5), (5, 16))  # π_θ on [s; s'] (2N = 16 rows) comes first
-    assert ((2, 8, 16), (2, 16, 16)) in shapes  # the stacked critics' hidden layer
+    assert shapes[0] == ((16, 6), (6, 16))  # π_θ on [s, 1; s', 1] (2N = 16 rows) comes first
+    assert ((2, 8, 17), (2, 17, 16)) in shapes  # the stacked critics' hidden layer, [h, 1]
     assert ((16, 16), (16, 4)) in shapes  # the actor's heads, 2N rows
     # d_x = d_h @ Wᵀ keeps its transposed operand: a replay has the layouts of the update
     assert any(b.ndim >= 2 and b.flags.f_contiguous and not b.flags.c_contiguous

@@ -13,7 +13,7 @@ import shutil
 
 import numpy as np
 import pytest
-from helpers_train import run_tiny, tiny_config
+from helpers_train import assert_same_state, run_tiny, tiny_config
 
 from teac_np import checkpoint, train
 from teac_np.checkpoint import CheckpointError
@@ -167,6 +167,42 @@ def test_invalid_config_in_metadata_is_refused(tmp_path, hopper_run):
     meta["config"]["tau"] = -1.0
     checkpoint.save(path, arrays, meta)
     with pytest.raises(CheckpointError, match="invalid config: tau"):
+        train.resume(path.parent)
+
+
+CRITIC_KEYS = ("critic", "critic_target", "critic_opt.m", "critic_opt.v")
+
+
+def _as_format_1(path, dest):
+    """A copy of the run at ``path``'s directory with its checkpoint rewritten as format 1
+    wrote it: the twin critics' flat arrays in the sequential layout (W0 of both members,
+    then b0 of both, then W1, ...)."""
+    arrays, meta = checkpoint.load(path)
+    net = load_agent(path)[0].critic.net
+    for key in CRITIC_KEYS:
+        views = net.layout_views(arrays[key])[0]
+        arrays[key] = np.concatenate([views[name].ravel() for name in net.params])
+    new = _copy_run(path.parent, dest)
+    checkpoint.save(new, arrays, {**meta, "format": checkpoint.FORMAT_1})
+    return new, arrays
+
+
+def test_format_1_checkpoints_load_with_their_critics_rearranged(tmp_path, hopper_run):
+    path = hopper_run / "checkpoint.npz"
+    old, old_arrays = _as_format_1(path, tmp_path / "v1")
+    assert checkpoint.load(old)[1]["format"] == checkpoint.FORMAT_1
+    assert not np.array_equal(old_arrays["critic"], checkpoint.load(path)[0]["critic"])
+    now, then = load_agent(path)[0].state(), load_agent(old)[0].state()
+    for key in now:
+        np.testing.assert_array_equal(then[key], now[key], err_msg=key)
+    assert_same_state(train.resume(old.parent), train.resume(hopper_run))
+
+
+def test_unknown_checkpoint_format_is_refused(tmp_path, hopper_run):
+    path = _copy_run(hopper_run, tmp_path / "run")
+    arrays, meta = checkpoint.load(path)
+    checkpoint.save(path, arrays, {**meta, "format": "teac-np-checkpoint-99"})
+    with pytest.raises(CheckpointError, match="is not a teac-np-checkpoint-2"):
         train.resume(path.parent)
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from teac_np import nn
+from teac_np import layers, nn
 from teac_np.gradcheck import assert_grad, check_grad, vjp_check
 
 F64 = np.float64
@@ -29,11 +29,11 @@ def test_linear_backward_plain():
     g = rng.standard_normal((4, 5))
 
     def f():
-        return np.sum(nn.linear_forward(x, W, b)[0] * g)
+        return np.sum(layers.linear_forward(x, W, b)[0] * g)
 
-    d_x, d_W, d_b = nn.linear_backward(g, nn.linear_forward(x, W, b)[1])
+    d_x, d_W, d_b = layers.linear_backward(g, layers.linear_forward(x, W, b)[1])
     _check_all("linear", f, {"x": x, "W": W, "b": b}, {"x": d_x, "W": d_W, "b": d_b})
-    no_params = nn.linear_backward(g, nn.linear_forward(x, W, b)[1], need_param_grads=False)
+    no_params = layers.linear_backward(g, layers.linear_forward(x, W, b)[1], need_param_grads=False)
     np.testing.assert_array_equal(no_params[0], d_x)
     assert no_params[1] is None and no_params[2] is None
 
@@ -46,9 +46,9 @@ def test_linear_backward_ensemble_shared_input_sums_d_x():
     g = rng.standard_normal((2, 4, 5))
 
     def f():
-        return np.sum(nn.linear_forward(x, W, b)[0] * g)
+        return np.sum(layers.linear_forward(x, W, b)[0] * g)
 
-    d_x, d_W, d_b = nn.linear_backward(g, nn.linear_forward(x, W, b)[1])
+    d_x, d_W, d_b = layers.linear_backward(g, layers.linear_forward(x, W, b)[1])
     assert d_x.shape == x.shape and d_W.shape == W.shape and d_b.shape == b.shape
     _check_all("ensemble linear", f, {"x": x, "W": W, "b": b}, {"x": d_x, "W": d_W, "b": d_b})
     np.testing.assert_allclose(d_x, g[0] @ W[0].T + g[1] @ W[1].T, rtol=1e-12)
@@ -57,7 +57,7 @@ def test_linear_backward_ensemble_shared_input_sums_d_x():
 @pytest.mark.parametrize("name", ["relu", "tanh"])
 def test_activation_backward(name):
     rng = np.random.default_rng(2)
-    fwd, bwd = nn.ACTIVATIONS[name]
+    fwd, bwd = layers.ACTIVATIONS[name]
     x = rng.uniform(0.1, 2.0, (4, 5)) * rng.choice([-1.0, 1.0], (4, 5))  # no kink at 0
     g = rng.standard_normal((4, 5))
 
@@ -270,6 +270,27 @@ def test_params_are_views_of_flat_and_copies_are_independent():
     np.testing.assert_array_equal(twin.flat, net.flat)
     with pytest.raises(ValueError, match="different layouts"):
         twin.copy_from(nn.MLP((3, 5, 2), rng))
+
+
+@pytest.mark.parametrize("ensemble", [None, 2])
+def test_each_layer_is_one_block_with_its_bias_as_the_last_row(ensemble):
+    rng = np.random.default_rng(14)
+    net = nn.MLP((3, 4, 5, 2), rng, ensemble=ensemble, dtype=F64)
+    for i, block in enumerate(net.blocks):  # [W_i; b_i], (K, I + 1, O), inside flat
+        assert np.shares_memory(block, net.flat) and block.flags.c_contiguous
+        np.testing.assert_array_equal(block[..., :-1, :], net.params[f"W{i}"])
+        np.testing.assert_array_equal(block[..., -1:, :], net.params[f"b{i}"].reshape(
+            block.shape[:-2] + (1, -1)))
+    np.testing.assert_array_equal(net.flatten_grads(net.params), net.flat)
+    x = rng.standard_normal((6, 3))
+    out, cache = net.forward(x)
+    h = x  # the same network from the layer functions, with separate bias adds
+    for i in range(net.n_layers):
+        h = layers.linear_forward(h, net.params[f"W{i}"], net.params[f"b{i}"])[0]
+        h = h if i == net.n_layers - 1 else layers.relu_forward(h)[0]
+    np.testing.assert_allclose(out, h, rtol=1e-13, atol=1e-13)
+    for (x1, _, _), _ in cache:  # every layer's input ends in its ones column
+        np.testing.assert_array_equal(x1[..., -1], 1.0)
 
 
 def test_unknown_activation_raises():
