@@ -78,10 +78,17 @@ class MLP:
         total = sum(int(np.prod(lead + (i + 1, o)))
                     for i, o in zip(self.sizes[:-1], self.sizes[1:], strict=True))
         self.flat = np.empty(total, dtype=self.dtype)
-        self.params, self.blocks = self.layout_views(self.flat)
+        self._bind(self.flat)
         for name, shape, fan_in in _layer_shapes(self.sizes, ensemble):  # PyTorch's order
             bound = 1.0 / np.sqrt(fan_in)
             self.params[name][...] = rng.uniform(-bound, bound, size=shape)
+
+    def _bind(self, flat):
+        """Make ``flat`` this network's parameters: ``params``, ``blocks`` and ``layers``
+        (per layer ``(W_i, b_i, block_i)``, which the hot path reads by position)."""
+        self.flat = flat
+        self.params, self.blocks = self.layout_views(flat)
+        self.layers = _per_layer(self.params, self.blocks)
 
     def layout_views(self, flat):
         """Views of a flat array laid out as ``self.flat``: ``(params, blocks)``.
@@ -122,8 +129,7 @@ class MLP:
         activation cache)`` with x1 the layer's input and its ones column.
         """
         caches, h = [], x1
-        for i, block in enumerate(self.blocks):
-            W, b = self.params[f"W{i}"], self.params[f"b{i}"]
+        for i, (W, b, block) in enumerate(self.layers):
             h_in, width = h, block.shape[-1]
             if i == self.n_layers - 1:  # the head adds its bias: a narrow matmul (width 2A
                 h = np.matmul(h_in[..., :-1], W)  # or 1) would sum it in another order
@@ -170,7 +176,7 @@ class MLP:
         but sums d_b in another order than ``1ᵀ d_h``: the two are kept apart.)
         """
         _, act_bwd = ACTIVATIONS[self.activation]
-        views = None if grad is None else work.views(grad, self.layout_views)[0]
+        views = None if grad is None else work.views(grad, self._grad_layers)
         row = ones(d_out.shape[-2], d_out.dtype)[None, :]  # batch sums by BLAS: (1, B)
         d_h = d_out
         for i in reversed(range(self.n_layers)):
@@ -181,18 +187,23 @@ class MLP:
                 d_h = act_bwd(d_h, act_cache)
             d_h = d_h[..., : W.shape[-1]]  # (K, B, O): without the ones column's gradient
             if views is not None:
-                np.matmul(x1[..., :-1].swapaxes(-1, -2), d_h, out=views[f"W{i}"])  # (K, I, O)
-                d_b = views[f"b{i}"]  # Σ_batch d_h = (1, B) @ (B, O)
+                d_W, d_b, _ = views[i]
+                np.matmul(x1[..., :-1].swapaxes(-1, -2), d_h, out=d_W)  # (K, I, O)
+                # d_b = Σ_batch d_h = (1, B) @ (B, O)
                 np.matmul(row, d_h, out=d_b.reshape(d_h.shape[:-2] + (1, d_b.shape[-1])))
             if i == 0:
                 break
-            block = self.blocks[i]
+            block = self.layers[i][2]
             d_h = _d_input(d_h, block, work.get(("d", i), d_h.shape[:-1] + block.shape[-2:-1],
                                                   np.result_type(d_h, block)))
         if input_cols is None:
             return None
         d_x = _d_input(d_h, W[..., input_cols, :], None)
         return d_x.sum(axis=0) if d_x.ndim > x1.ndim else d_x  # a shared input: Σ members
+
+    def _grad_layers(self, flat):
+        """Per layer ``(d_W_i, d_b_i, d_block_i)``: views of a gradient laid out as ``flat``."""
+        return _per_layer(*self.layout_views(flat))
 
     def flatten_grads(self, grads, out=None):
         """A gradient dict written in the layout of ``flat``: (P,)."""
@@ -213,17 +224,19 @@ class MLP:
         new = MLP.__new__(MLP)
         new.sizes, new.activation, new.ensemble = self.sizes, self.activation, self.ensemble
         new.dtype, new.n_layers = self.dtype, self.n_layers
-        new.flat = self.flat.copy()
-        new.params, new.blocks = new.layout_views(new.flat)
+        new._bind(self.flat.copy())
         return new
 
     def astype(self, dtype):
         """A clone in another floating type (float64 for gradient checks)."""
         new = self.clone()
         new.dtype = np.dtype(dtype)
-        new.flat = self.flat.astype(dtype)
-        new.params, new.blocks = new.layout_views(new.flat)
+        new._bind(self.flat.astype(dtype))
         return new
+
+
+def _per_layer(params, blocks):
+    return [(params[f"W{i}"], params[f"b{i}"], block) for i, block in enumerate(blocks)]
 
 
 def _d_input(d_out, W, out):

@@ -25,10 +25,10 @@ class Workspace:
         """An array of this shape and type; the same one for the same request, if kept."""
         if not self.keep:
             return np.empty(shape, dtype)
-        full_key = (key, shape, np.dtype(dtype))
-        if full_key not in self.arrays:
-            self.arrays[full_key] = np.empty(shape, dtype)
-        return self.arrays[full_key]
+        arr = self.arrays.get((key, shape))
+        if arr is None or arr.dtype != dtype:  # one call site asks for one type: no churn
+            arr = self.arrays[(key, shape)] = np.empty(shape, dtype)
+        return arr
 
     def views(self, flat, make):
         """``make(flat)``, views of a flat array; the same views for the same array, if kept."""
