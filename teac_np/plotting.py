@@ -1,7 +1,9 @@
 """Figures from run directories: learning curves (the paper's Figure 1 style) and diagnostics.
 
-Runs are grouped by variant (read from each ``config.json``); a group's curve is the mean
-over its seeds with the min–max range shaded, at the evaluation steps all its runs share.
+Runs are grouped by variant and by any setting in which runs of one variant differ (read
+from each ``config.json``: plotted together, ``teac, dual_optimizer=sgd`` and ``teac,
+dual_optimizer=adam`` are two groups); a group's curve is the mean over its seeds with the
+min–max range shaded.
 """
 
 from __future__ import annotations
@@ -11,6 +13,8 @@ import json
 from pathlib import Path
 
 import numpy as np
+
+PER_RUN_FIELDS = ("seed", "total_steps", "blas_threads")  # differ between seeds, not setups
 
 
 def read_progress(run_dir):
@@ -30,13 +34,28 @@ def read_config(run_dir):
     return json.loads(path.read_text())["config"] if path.exists() else {}
 
 
+def run_labels(configs):
+    """Each run's group: its variant, plus every setting in which runs of that variant differ
+    (seeds, step budgets and thread counts aside), e.g. ``teac, dual_optimizer=sgd`` and
+    ``teac, dual_optimizer=adam``; runs of one setup on several seeds share a label."""
+    by_variant = {}
+    for config in configs:
+        by_variant.setdefault(config.get("variant", "unknown"), []).append(config)
+    varying = {}
+    for variant, group in by_variant.items():
+        keys = set().union(*group) - {"variant", *PER_RUN_FIELDS}
+        varying[variant] = sorted(k for k in keys if len({json.dumps(c.get(k), sort_keys=True)
+                                                          for c in group}) > 1)
+    return [", ".join([variant := c.get("variant", "unknown"),
+                       *(f"{k}={c.get(k)}" for k in varying[variant])]) for c in configs]
+
+
 def group_runs(run_dirs):
-    """variant -> list of (run_dir, progress, config)."""
+    """:func:`run_labels` -> list of (run_dir, progress, config), in the order given."""
+    loaded = [(run, read_progress(run), read_config(run)) for run in run_dirs]
     groups = {}
-    for run in run_dirs:
-        config = read_config(run)
-        groups.setdefault(config.get("variant", "unknown"), []).append(
-            (run, read_progress(run), config))
+    for label, run in zip(run_labels([c for _, _, c in loaded]), loaded, strict=True):
+        groups.setdefault(label, []).append(run)
     return groups
 
 

@@ -1,0 +1,36 @@
+"""Which runs a figure or the results table puts together (the drawing itself is checked by
+the ``teac-np plot`` test in test_cli.py)."""
+
+import json
+
+from teac_np.config import make_config
+from teac_np.plotting import group_runs, run_labels
+
+
+def _config(variant="teac", **overrides):
+    return make_config(variant, **overrides).to_dict()
+
+
+def test_labels_name_the_variant_and_only_the_settings_that_differ_between_its_runs():
+    small = {"hidden": (16, 16), "total_steps": 600}
+    configs = [_config(seed=0, **small), _config(seed=1, **small),
+               _config(seed=0, dual_optimizer="adam", **small), _config("sac", seed=0, **small)]
+    assert run_labels(configs) == ["teac, dual_optimizer=sgd", "teac, dual_optimizer=sgd",
+                                   "teac, dual_optimizer=adam", "sac"]
+    assert run_labels(configs[:2]) == ["teac", "teac"]  # seeds of one setup: one label
+    assert run_labels([{}, {}]) == ["unknown", "unknown"]
+
+
+def _fake_run(path, **overrides):
+    path.mkdir()
+    (path / "config.json").write_text(json.dumps({"config": _config(**overrides)}))
+    (path / "progress.csv").write_text("step,eval_return_mean\n4000,1.0\n")
+    return path
+
+
+def test_seeds_share_a_group_and_a_changed_setting_makes_its_own(tmp_path):
+    runs = [_fake_run(tmp_path / "a", seed=0), _fake_run(tmp_path / "b", seed=1),
+            _fake_run(tmp_path / "c", seed=0, tau=0.01)]
+    groups = group_runs(runs)
+    assert sorted(groups) == ["teac, tau=0.005", "teac, tau=0.01"]
+    assert [r for r, _, _ in groups["teac, tau=0.005"]] == runs[:2]
