@@ -63,11 +63,12 @@ def make_setup(seed):
 
 
 def time_loop(env, agent, buffer, rng, obs, steps, batch_size):
-    """Seconds spent in each part of ``steps`` act -> env.step -> add -> sample -> update."""
+    """Seconds spent in each part of ``steps`` act -> env.step -> add -> sample -> update,
+    in all (``total``), and of CPU time in all the process's threads (``cpu``)."""
     low, high = env.action_space.low, env.action_space.high
     parts = dict.fromkeys(("act", "env", "add", "sample", "update"), 0.0)
     clock = time.perf_counter
-    t_begin = clock()
+    t_begin, cpu_begin = clock(), time.process_time()
     for _ in range(steps):
         t0 = clock()
         a = agent.act(obs)
@@ -84,6 +85,7 @@ def time_loop(env, agent, buffer, rng, obs, steps, batch_size):
         for key, dt in zip(parts, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4), strict=True):
             parts[key] += dt
     parts["total"] = clock() - t_begin
+    parts["cpu"] = time.process_time() - cpu_begin  # all of this process's threads
     return parts, obs
 
 
@@ -153,6 +155,7 @@ def measure_teac(threads, steps, seed, batch_size):
         env.close()
     moments = [arr for opt in (agent.critic_opt, agent.actor_opt) for arr in (opt.m, opt.v)]
     return {"threads": threads, "steps_per_s": steps / parts["total"], "per_step": per_step,
+            "cores": parts["cpu"] / parts["total"],
             "dims": (agent.obs_dim, agent.act_dim),
             "params": (agent.actor.flat.size, agent.critic.flat.size),
             "phases": phases, "timed_update_s": timed_s, "bare_update_s": bare_s, "gflops": gflops,
@@ -190,11 +193,13 @@ def print_header(config, steps):
 
 def print_throughput(results):
     print("\n1. Throughput, one gradient update per environment step")
-    print(f"   {'BLAS threads':<14}{'env-steps/s':>12}{'ms/step':>10}{'update ms':>11}")
+    print(f"   {'BLAS threads':<14}{'env-steps/s':>12}{'ms/step':>10}{'update ms':>11}"
+          f"{'cores busy':>12}")
     for res in results:
         ps = res["per_step"]
         print(f"   {res['threads']:<14}{res['steps_per_s']:>12.1f}{1e3 * ps['total']:>10.2f}"
-              f"{1e3 * ps['update']:>11.2f}")
+              f"{1e3 * ps['update']:>11.2f}{res['cores']:>12.2f}")
+    print("   (cores busy: CPU seconds of all the process's threads per wall second)")
     if len(results) > 1:
         fast, slow = sorted(results, key=lambda r: -r["steps_per_s"])[:2]
         ratio = fast["steps_per_s"] / slow["steps_per_s"]

@@ -85,7 +85,7 @@ def _settings(model):
 
 
 def _clock_callback(start_step, budget_s):
-    """A callback that notes the wall time at ``start_step`` and when training ends.
+    """A callback that notes the wall and CPU time at ``start_step`` and when training ends.
 
     Training stops early once the clock has run ``budget_s`` seconds (a loaded machine can
     make a peer crawl); the rate is then taken over the steps done by then.
@@ -95,16 +95,18 @@ def _clock_callback(start_step, budget_s):
     class Clock(BaseCallback):
         def __init__(self):
             super().__init__()
-            self.t_start = self.t_end = None
+            self.t_start = self.t_end = self.cpu_start = self.cpu_end = None
             self.step_start = self.step_end = None
 
         def _on_step(self):
             if self.t_start is None and self.num_timesteps >= start_step:
                 self.t_start, self.step_start = time.perf_counter(), self.num_timesteps
+                self.cpu_start = time.process_time()
             return self.t_start is None or time.perf_counter() - self.t_start < budget_s
 
         def _on_training_end(self):
             self.t_end, self.step_end = time.perf_counter(), self.num_timesteps
+            self.cpu_end = time.process_time()
 
     return Clock()
 
@@ -127,6 +129,7 @@ def run_peer(peer, threads, steps, learning_starts=1000, warmup=300, seed=0, bud
         "peer": peer, "module": PEERS[peer], "version": _version(peer), "threads": threads,
         "threading": threading, "timed_steps": int(timed_steps), "seconds": seconds,
         "steps_per_s": timed_steps / seconds, "total_wall_s": total_wall,
+        "cores": (clock.cpu_end - clock.cpu_start) / seconds,
         "learning_starts": learning_starts, "warmup": warmup, "budget_s": budget_s,
         "actor_params": actor_params, "critic_params": critic_params,
         "settings": _settings(model),
@@ -243,7 +246,8 @@ def print_peers(peers, teac_steps_per_s, teac_params, steps):
     """
     print("\n5. Peers at the same settings, one subprocess each; the clock starts after "
           "learning_starts + warm-up steps")
-    print(f"   {'peer':<34}{'threads':>8}{'env-steps/s':>13}{'teac-np/peer':>14}")
+    print(f"   {'peer':<34}{'threads':>8}{'env-steps/s':>13}{'teac-np/peer':>14}"
+          f"{'cores busy':>12}")
     for res in peers:
         label = f"   {LABELS[res['peer']]:<34}{res['threads']:>8}"
         if "missing" in res:
@@ -254,7 +258,8 @@ def print_peers(peers, teac_steps_per_s, teac_params, steps):
             continue
         ours = teac_steps_per_s.get(res["threads"])
         ratio = f"{ours / res['steps_per_s']:.2f}" if ours else "-"
-        print(f"{label}{res['steps_per_s']:>13.1f}{ratio:>14}")
+        cores = f"{res['cores']:.2f}" if "cores" in res else "-"
+        print(f"{label}{res['steps_per_s']:>13.1f}{ratio:>14}{cores:>12}")
     if any("missing" in r for r in peers):
         print(f"   to install the peers: {INSTALL_HINT}")
     for res in (r for r in peers if "steps_per_s" in r):

@@ -82,3 +82,14 @@ def test_floor_optimizer_timing_leaves_the_agent_unchanged():
     assert bench_floor.time_optimizer(agent, repeats=3) > 0
     after = agent.state()
     assert all(np.array_equal(before[k], after[k]) for k in before)
+
+
+def test_peer_table_prints_ratio_at_the_same_thread_count_and_cores_busy(capsys):
+    fake = {"peer": "sbx", "threads": 1, "steps_per_s": 200.0, "cores": 1.41,
+            "settings": {"batch_size": 100}, "version": "v", "threading": "t",
+            "timed_steps": 10, "learning_starts": 1, "warmup": 1, "budget_s": 1.0,
+            "actor_params": 1, "critic_params": 2}
+    bench_peers.print_peers([fake, {"peer": "sb3", "threads": 2, "missing": ["torch"]}],
+                            {1: 100.0}, (1, 2), steps=10)
+    row = next(line for line in capsys.readouterr().out.splitlines() if "SBX" in line)
+    assert row.split()[-3:] == ["200.0", "0.50", "1.41"]  # rate, teac-np/peer, cores busy
