@@ -44,16 +44,6 @@ def with_ones(x, work):
 # --- parameters -------------------------------------------------------------------------
 
 
-def _layer_shapes(sizes, ensemble):
-    shapes = []
-    for i, (fan_in, fan_out) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
-        lead = () if ensemble is None else (ensemble,)
-        b_shape = (fan_out,) if ensemble is None else (ensemble, 1, fan_out)
-        shapes.append((f"W{i}", lead + (fan_in, fan_out), fan_in))
-        shapes.append((f"b{i}", b_shape, fan_in))
-    return shapes
-
-
 class MLP:
     """A multilayer perceptron ``Linear -> act -> ... -> Linear`` with named parameters.
 
@@ -74,14 +64,11 @@ class MLP:
         self.ensemble = ensemble
         self.dtype = np.dtype(dtype)
         self.n_layers = len(self.sizes) - 1
-        lead = () if ensemble is None else (ensemble,)
-        total = sum(int(np.prod(lead + (i + 1, o)))
-                    for i, o in zip(self.sizes[:-1], self.sizes[1:], strict=True))
-        self.flat = np.empty(total, dtype=self.dtype)
-        self._bind(self.flat)
-        for name, shape, fan_in in _layer_shapes(self.sizes, ensemble):  # PyTorch's order
+        self._bind(np.empty(sum(int(np.prod(s)) for s in self._block_shapes()), self.dtype))
+        for i, fan_in in enumerate(self.sizes[:-1]):  # PyTorch's order: W0, b0, W1, ...
             bound = 1.0 / np.sqrt(fan_in)
-            self.params[name][...] = rng.uniform(-bound, bound, size=shape)
+            for view in (self.params[f"W{i}"], self.params[f"b{i}"]):
+                view[...] = rng.uniform(-bound, bound, size=view.shape)
 
     def _bind(self, flat):
         """Make ``flat`` this network's parameters: ``params``, ``blocks`` and ``layers``
@@ -89,6 +76,11 @@ class MLP:
         self.flat = flat
         self.params, self.blocks = self.layout_views(flat)
         self.layers = _per_layer(self.params, self.blocks)
+
+    def _block_shapes(self):
+        """Shape of each layer's ``[W_i; b_i]``: (I + 1, O), or (K, I + 1, O)."""
+        lead = () if self.ensemble is None else (self.ensemble,)
+        return [lead + (i + 1, o) for i, o in zip(self.sizes[:-1], self.sizes[1:], strict=True)]
 
     def layout_views(self, flat):
         """Views of a flat array laid out as ``self.flat``: ``(params, blocks)``.
@@ -99,9 +91,8 @@ class MLP:
         rows) and ``b_i`` (the last row: (O,), or (K, 1, O)).
         """
         params, blocks, offset = {}, [], 0
-        lead = () if self.ensemble is None else (self.ensemble,)
-        for i, (fan_in, fan_out) in enumerate(zip(self.sizes[:-1], self.sizes[1:], strict=True)):
-            shape = lead + (fan_in + 1, fan_out)
+        for i, shape in enumerate(self._block_shapes()):
+            fan_in = shape[-2] - 1
             block = flat[offset : offset + int(np.prod(shape))].reshape(shape)
             params[f"W{i}"] = block[..., :fan_in, :]
             params[f"b{i}"] = block[fan_in] if self.ensemble is None else block[:, fan_in:, :]
