@@ -14,6 +14,7 @@ import numpy as np
 
 from . import distributions as dist
 from . import losses
+from .checkpoint import FORMAT, FORMAT_1
 from .distributions import GaussianActor
 from .nn import TwinQ, cache_rows
 from .optim import Adam, polyak_update
@@ -236,8 +237,11 @@ class TEACAgent:
                 offset += view.size
         return out
 
-    def load_state(self, state):
-        """Restore from :meth:`state` (shapes are checked by the checkpoint loader)."""
+    def load_state(self, state, fmt=FORMAT):
+        """Restore from :meth:`state` as checkpoint format ``fmt`` stored it (shapes are
+        checked by the checkpoint loader)."""
+        if fmt == FORMAT_1:
+            state = self.upgrade_format_1(state)
         for name in ("actor", "old_actor", "critic", "critic_target"):
             getattr(self, name).flat[...] = state[name]
         self.alpha, self.beta = (float(v) for v in state["duals"])

@@ -17,7 +17,7 @@ import numpy as np
 
 FORMAT = "teac-np-checkpoint-2"
 # Format 1 differs only in the order of the twin critics' flat parameters (both members' W_i,
-# then both b_i); readers rearrange it with ``TEACAgent.upgrade_format_1``.
+# then both b_i); ``TEACAgent.load_state`` rearranges it.
 FORMAT_1 = "teac-np-checkpoint-1"
 
 

@@ -23,9 +23,7 @@ def load_agent(path):
         raise checkpoint.CheckpointError(f"{path} has invalid metadata: {exc}") from exc
     agent = TEACAgent(obs_dim, act_dim, config, np.random.default_rng(0))
     checkpoint.check_against(arrays, agent.state(), str(path))
-    if meta["format"] == checkpoint.FORMAT_1:
-        arrays = agent.upgrade_format_1(arrays)
-    agent.load_state(arrays)
+    agent.load_state(arrays, meta["format"])
     return agent, config
 
 

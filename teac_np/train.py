@@ -216,9 +216,7 @@ class Trainer:
             expected[key] = (None, *expected[key].shape[1:])
         expected["loop.recent"] = (None,)
         checkpoint.check_against(arrays, expected, path)
-        if fmt == checkpoint.FORMAT_1:
-            arrays = self.agent.upgrade_format_1(arrays)
-        self.agent.load_state(arrays)
+        self.agent.load_state(arrays, fmt)
         self.buffer.load_state(arrays)
         self.obs = arrays["loop.obs"].copy()
         self.t, self.ep_len, self.episodes = (int(v) for v in arrays["loop.counters"])
