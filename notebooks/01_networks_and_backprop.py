@@ -18,13 +18,13 @@
 #   `d_out`, **d_x = d_out Wᵀ**, **d_W = xᵀ d_out**, **d_b = Σ_rows d_out**;
 # * the chain rule through ReLU (the gradient passes where the pre-activation was positive)
 #   and a whole MLP whose backward pass walks the forward lines in reverse
-#   (`teac_np.nn`);
+#   (`teac_np.core.nn`);
 # * the centred finite difference **(f(x + h) − f(x − h)) / 2h** and the relative error
-#   **|a − n| / max(|a| + |n|, tiny)** that `teac_np.gradcheck.check_grad` reports, how the
+#   **|a − n| / max(|a| + |n|, tiny)** that `teac_np.checks.gradcheck.check_grad` reports, how the
 #   step h trades truncation against round-off, and why the checks run in float64;
 # * the vector-Jacobian check along one random direction (`vjp_check`), which costs two
 #   function evaluations at any network size;
-# * the project's full report (`teac_np.gradcheck_suite`), which covers every gradient the
+# * the project's full report (`teac_np.checks.suite`), which covers every gradient the
 #   paper's updates use: the critic gradient of Eq. 9 / 42 and the actor gradient of
 #   Eq. 13 / 45 are chains of exactly these pieces.
 
@@ -34,8 +34,10 @@ import time
 import matplotlib.pyplot as plt
 import numpy as np
 
-from teac_np import gradcheck, gradcheck_suite, layers, nn
-from teac_np.notebook import savefig, setup_printing
+from teac_np.analysis.notebook import savefig, setup_printing
+from teac_np.checks import gradcheck
+from teac_np.checks import suite as gradcheck_suite
+from teac_np.core import layers, nn
 
 setup_printing()
 
@@ -75,7 +77,7 @@ for name, package, formula in [("d_x = d_out Wᵀ", d_x, d_out @ W.T),
 #
 # Forward, one operation per line: `pre = x W0 + b0`, `h = relu(pre)`, `y = h W1 + b1`.
 # Backward walks the same lines in reverse with `d_<name>` variables. The network is
-# `teac_np.nn.MLP((3, 5, 2))` in float64; its parameters are views into one flat array.
+# `teac_np.core.nn.MLP((3, 5, 2))` in float64; its parameters are views into one flat array.
 
 # %%
 net = nn.MLP((3, 5, 2), rng, activation="relu", dtype=np.float64)
@@ -251,7 +253,7 @@ print(f"{big.flat.size} parameters: the directional check took {seconds * 1e3:.1
 # %% [markdown]
 # ## The project's report: every registered check
 #
-# `teac_np.gradcheck_suite.run_all` builds a small float64 problem for each component
+# `teac_np.checks.suite.run_all` builds a small float64 problem for each component
 # (layers, MLPs, twin critics, the tanh-Gaussian sample path, the old-policy density, the
 # Gaussian KL, the losses of Eq. 40-48, full-size actors and critics) and checks it. The
 # same table prints from the shell with `teac-np gradcheck`.

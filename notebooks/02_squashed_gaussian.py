@@ -12,7 +12,7 @@
 # # 2. The squashed Gaussian policy
 #
 # TEAC's actor π_θ(·|s) is a diagonal Gaussian pushed through tanh, so that actions lie in
-# (−1, 1). This notebook teaches, with `teac_np.distributions`:
+# (−1, 1). This notebook teaches, with `teac_np.core.distributions`:
 #
 # * **reparameterised sampling** with the noise ξ explicit: u = μ + σξ, ξ ~ N(0, I),
 #   a = tanh(u). Eq. 13 differentiates through this map a = f_θ(ξ; s);
@@ -31,8 +31,8 @@
 import matplotlib.pyplot as plt
 import numpy as np
 
-from teac_np import distributions as dist
-from teac_np.notebook import SMALL, savefig, setup_printing
+from teac_np.analysis.notebook import SMALL, savefig, setup_printing
+from teac_np.core import distributions as dist
 
 N_MC = 50_000 if SMALL else 400_000  # Monte Carlo samples per estimate
 setup_printing()
@@ -270,4 +270,4 @@ savefig(fig, "02_entropy.png")
 # * Repeat the KL check in float32: how many samples before the estimator's noise hides a
 #   KL of τ = 0.005?
 # * Check `sample_backward`'s d log π / dℓ against a centred difference with
-#   `teac_np.gradcheck.check_grad` (notebook 1).
+#   `teac_np.checks.gradcheck.check_grad` (notebook 1).

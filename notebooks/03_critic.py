@@ -30,10 +30,11 @@
 import matplotlib.pyplot as plt
 import numpy as np
 
-from teac_np import distributions as dist
-from teac_np import losses, nn, tabular
-from teac_np.notebook import SMALL, savefig, setup_printing
-from teac_np.optim import Adam, polyak_update
+from teac_np.analysis.notebook import SMALL, savefig, setup_printing
+from teac_np.core import distributions as dist
+from teac_np.core import losses, nn
+from teac_np.core.optim import Adam, polyak_update
+from teac_np.theory import tabular
 
 N_MC = 20_000 if SMALL else 200_000  # Monte Carlo samples of the one-sample target
 setup_printing()
@@ -173,7 +174,7 @@ savefig(fig, "03_critic_steps.png")
 # ## Lemma 1 on a tabular MDP
 #
 # With finitely many states and actions the expectations of Eq. 6-7 are sums
-# (`teac_np.tabular`). Because the bonus h(s) = Σₐ π(a|s)(−(α+β) log π + α log π_old) does
+# (`teac_np.theory.tabular`). Because the bonus h(s) = Σₐ π(a|s)(−(α+β) log π + α log π_old) does
 # not depend on Q, T^π is policy evaluation with an extra reward (Eq. 20-21): a
 # γ-contraction in the sup norm. Its fixed point is also one linear solve.
 

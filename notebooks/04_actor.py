@@ -31,10 +31,12 @@
 import matplotlib.pyplot as plt
 import numpy as np
 
-from teac_np import distributions as dist
-from teac_np import gradcheck, losses, tabular
-from teac_np.notebook import SMALL, savefig, setup_printing
-from teac_np.optim import Adam
+from teac_np.analysis.notebook import SMALL, savefig, setup_printing
+from teac_np.checks import gradcheck
+from teac_np.core import distributions as dist
+from teac_np.core import losses
+from teac_np.core.optim import Adam
+from teac_np.theory import tabular
 
 N_STEPS = 600 if SMALL else 2000  # actor steps per run
 N_INSTANCES = 100 if SMALL else 500  # random MDPs for Lemma 2
@@ -250,7 +252,7 @@ print(f"Eq. 45 − no-old-term gradient: mean ({m[0]:+.4f}, {m[1]:+.4f}); predic
 # ## Lemma 2 on a tabular MDP
 #
 # Eq. 12 defines π̃ ∝ π̂^{α/(α+β)} exp(Q^π/(α+β)) and claims Q^π̃ ≥ Q^π. Which old policy
-# enters each Q matters (`teac_np.tabular`; write Q^{π;ρ} for the fixed point of Eq. 6-7
+# enters each Q matters (`teac_np.theory.tabular`; write Q^{π;ρ} for the fixed point of Eq. 6-7
 # with ρ in the α log ρ term):
 #
 # * **A, fixed reference**: Q^{π̃;π̂} ≥ Q^{π;π̂}. True: π̃ maximises the per-state objective

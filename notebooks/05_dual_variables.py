@@ -36,9 +36,9 @@
 import matplotlib.pyplot as plt
 import numpy as np
 
-from teac_np import distributions as dist
-from teac_np import losses
-from teac_np.notebook import SMALL, savefig, setup_printing
+from teac_np.analysis.notebook import SMALL, savefig, setup_printing
+from teac_np.core import distributions as dist
+from teac_np.core import losses
 
 N_ROUNDS = 300 if SMALL else 800  # dual steps per run
 N_SAMPLES = 1000  # actions per dual step (the minibatch of Eq. 47-48)

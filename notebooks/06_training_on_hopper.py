@@ -15,12 +15,12 @@
 # blocks of 50 updates every 50 steps, deterministic evaluations), on Gymnasium's
 # Hopper-v5. This notebook teaches how to
 #
-# * build a run from `teac_np.config.make_config` and train it from the notebook with live
-#   progress (`teac_np.train.Trainer(config, out_dir).run(progress=True)`);
+# * build a run from `teac_np.training.config.make_config` and train it from the notebook with live
+#   progress (`teac_np.training.loop.Trainer(config, out_dir).run(progress=True)`);
 # * read what a run logs (`progress.csv`: one row per evaluation, with the diagnostics of
 #   the last update block — α, β, the sample and the exact KL(π_θ ‖ π_θ̂), the entropy
 #   estimate −mean log π and its bound η, the dual function of Eq. 15);
-# * draw the learning curve and the diagnostics figure (`teac_np.plotting`);
+# * draw the learning curve and the diagnostics figure (`teac_np.analysis.plotting`);
 # * answer a question the paper leaves open: **is the trust region ever active?** With θ̂
 #   one gradient step behind θ (Algorithm 1, line 13), is KL(π_θ ‖ π_θ̂) ever near τ, and
 #   does α (Eq. 47-49) move?
@@ -40,10 +40,10 @@ import matplotlib.pyplot as plt
 import numpy as np
 from IPython.display import Image, display
 
-from teac_np.config import field_docs, make_config
-from teac_np.notebook import FIGDIR, SMALL, repo_root, savefig, setup_printing
-from teac_np.plotting import aligned, group_runs, plot_runs, read_progress
-from teac_np.train import Trainer
+from teac_np.analysis.notebook import FIGDIR, SMALL, repo_root, savefig, setup_printing
+from teac_np.analysis.plotting import aligned, group_runs, plot_runs, read_progress
+from teac_np.training.config import field_docs, make_config
+from teac_np.training.loop import Trainer
 
 RUN_DIR = Path(tempfile.mkdtemp(prefix="teac_np_hopper_")) / "teac_seed0"
 setup_printing()

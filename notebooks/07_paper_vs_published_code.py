@@ -39,14 +39,15 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from teac_np import distributions as dist
-from teac_np import gradcheck, losses
-from teac_np.agent import TEACAgent
-from teac_np.config import make_config
-from teac_np.notebook import SMALL, savefig, setup_printing
-from teac_np.optim import Adam
-from teac_np.plotting import read_progress
-from teac_np.train import Trainer
+from teac_np.analysis.notebook import SMALL, savefig, setup_printing
+from teac_np.analysis.plotting import read_progress
+from teac_np.checks import gradcheck
+from teac_np.core import distributions as dist
+from teac_np.core import losses
+from teac_np.core.agent import TEACAgent
+from teac_np.core.optim import Adam
+from teac_np.training.config import make_config
+from teac_np.training.loop import Trainer
 
 N_REPEATS = 300 if SMALL else 2000  # fresh noise draws for the estimator histograms
 N_DUAL_STEPS = 20_000 if SMALL else 200_000  # simulated dual updates

@@ -12,9 +12,9 @@ import sys
 
 import numpy as np
 
-from teac_np import bench_peers
-from teac_np.agent import TEACAgent
-from teac_np.config import make_config
+from teac_np.bench import peers as bench_peers
+from teac_np.core.agent import TEACAgent
+from teac_np.training.config import make_config
 
 HOPPER_DIMS = (11, 3)  # Hopper-v5: observation and action dimensions
 

@@ -20,8 +20,8 @@ import time
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from teac_np.agent import TEACAgent
-from teac_np.config import make_config
+from teac_np.core.agent import TEACAgent
+from teac_np.training.config import make_config
 
 PHASES = (
     ("_policies", "π_θ, π_θ̂ forward + sample + log-probs on [s; s']"),

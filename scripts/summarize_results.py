@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from teac_np.plotting import aligned, group_runs
+from teac_np.analysis.plotting import aligned, group_runs
 
 
 def describe(values):

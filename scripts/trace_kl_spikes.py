@@ -7,8 +7,8 @@ This is how results/teac_seed0_kl_spikes.log was made (STEPS 30000, SEED 0).
 import sys
 import tempfile
 
-from teac_np import train as T
-from teac_np.config import make_config
+from teac_np.training import loop as T
+from teac_np.training.config import make_config
 
 
 def main(steps, seed):

@@ -1,6 +1,6 @@
 """The ``teac-np`` command line: train, eval, plot, bench, gradcheck.
 
-Every field of :class:`teac_np.config.TEACConfig` is a ``train`` flag, with the field's
+Every field of :class:`teac_np.training.config.TEACConfig` is a ``train`` flag, with the field's
 docstring as its help and its default shown; flags left out take the variant's preset or
 the documented default.
 """
@@ -12,7 +12,7 @@ import dataclasses
 import sys
 import typing
 
-from .config import VARIANTS, TEACConfig, field_docs, make_config
+from teac_np.training.config import VARIANTS, TEACConfig, field_docs, make_config
 
 # Short names for the most used fields (the long, field-named flag works too).
 ALIASES = {"total_steps": ["--steps"]}
@@ -65,7 +65,7 @@ def build_parser():
                       help="diagnostics figure (default: FIG_diagnostics.png)")
 
     bench = sub.add_parser("bench", help="speed benchmark (env-steps/s, phases, peers)")
-    from .bench import add_arguments
+    from teac_np.bench.speed import add_arguments
 
     add_arguments(bench)
 
@@ -80,7 +80,7 @@ def _config_from_args(args):
 
 
 def cmd_train(args):
-    from . import train as training
+    from teac_np.training import loop as training
 
     if args.resume:
         given = [f.name for f in dataclasses.fields(TEACConfig) if f.name not in ("variant",
@@ -104,7 +104,7 @@ def _report_run(trainer):
 
 
 def cmd_eval(args):
-    from .evaluate import evaluate_checkpoint
+    from teac_np.training.evaluate import evaluate_checkpoint
 
     mean, std, returns, note = evaluate_checkpoint(args.checkpoint, args.episodes, args.seed,
                                                    args.video)
@@ -115,7 +115,7 @@ def cmd_eval(args):
 
 
 def cmd_plot(args):
-    from .plotting import plot_runs
+    from teac_np.analysis.plotting import plot_runs
 
     curve, diag = plot_runs(args.runs, args.out, args.diagnostics_out)
     print(f"wrote {curve} and {diag}")
@@ -123,21 +123,21 @@ def cmd_plot(args):
 
 
 def cmd_bench(args):
-    from . import bench
+    from teac_np.bench import speed as bench
 
     return bench.run_bench(args)
 
 
 def cmd_gradcheck(args):
-    from . import gradcheck
+    from teac_np.checks import gradcheck
 
     return gradcheck.main([])
 
 
 def main(argv=None):
-    from .checkpoint import CheckpointError
-    from .envs import EnvError
-    from .train import TrainingError
+    from teac_np.training.checkpoint import CheckpointError
+    from teac_np.training.envs import EnvError
+    from teac_np.training.loop import TrainingError
 
     args = build_parser().parse_args(argv)
     handler = {"train": cmd_train, "eval": cmd_eval, "plot": cmd_plot, "bench": cmd_bench,

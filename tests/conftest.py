@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from teac_np import layers
+from teac_np.core import layers
 
 
 def hidden_preactivations(net, x):

@@ -1,6 +1,6 @@
 """Shared by the agent tests: a small float64 agent, its batch and noise, captures of the
 gradients handed to Adam, and the Eq. 41 / 42 / 45 objectives written out independently of
-``teac_np.losses`` for finite differences."""
+``teac_np.core.losses`` for finite differences."""
 
 from __future__ import annotations
 
@@ -8,10 +8,10 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from teac_np import distributions as dist
-from teac_np.agent import TEACAgent
-from teac_np.config import VARIANT_PRESETS, make_config
-from teac_np.gradcheck import check_grad
+from teac_np.checks.gradcheck import check_grad
+from teac_np.core import distributions as dist
+from teac_np.core.agent import TEACAgent
+from teac_np.training.config import VARIANT_PRESETS, make_config
 
 OBS, ACT, N = 3, 2, 8
 # The losses are piecewise polynomials of the parameters, so a centred difference with

@@ -11,8 +11,8 @@ import csv
 
 import numpy as np
 
-from teac_np.config import make_config
-from teac_np.train import Trainer
+from teac_np.training.config import make_config
+from teac_np.training.loop import Trainer
 
 TINY = dict(total_steps=600, start_steps=200, update_after=200, update_every=50,
             eval_every=300, eval_episodes=1, hidden=(32, 32), batch_size=32,

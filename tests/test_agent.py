@@ -3,7 +3,8 @@
 The agent uses Adam, so parameters after a step say little about the gradient: these
 tests wrap ``critic_opt.step`` and ``actor_opt.step`` to capture the gradient handed to
 Adam, and compare it with centred differences of the Eq. 42 / Eq. 45 losses written out
-in ``helpers_agent.py`` (not through ``teac_np.losses``), from parameters saved before the update.
+in ``helpers_agent.py`` (not through ``teac_np.core.losses``), from parameters saved before
+the update.
 """
 
 from __future__ import annotations
@@ -19,8 +20,8 @@ from helpers_agent import (
     target_y,
 )
 
-from teac_np.gradcheck import assert_grad
-from teac_np.optim import Adam
+from teac_np.checks.gradcheck import assert_grad
+from teac_np.core.optim import Adam
 
 
 def test_eq42_whole_update_critic_gradient_matches_finite_differences():

@@ -22,7 +22,7 @@ from helpers_agent import (
     twin_min,
 )
 
-from teac_np.gradcheck import assert_grad, check_grad
+from teac_np.checks.gradcheck import assert_grad, check_grad
 
 
 @pytest.mark.parametrize(("perturb_old", "rises"), [(0.5, True), (0.0, False)])

@@ -3,10 +3,12 @@
 
 import numpy as np
 
-from teac_np import bench, bench_floor, bench_peers
-from teac_np.agent import TEACAgent
-from teac_np.config import make_config
-from teac_np.replay import ReplayBuffer
+from teac_np.bench import floor as bench_floor
+from teac_np.bench import peers as bench_peers
+from teac_np.bench import speed as bench
+from teac_np.core.agent import TEACAgent
+from teac_np.training.config import make_config
+from teac_np.training.replay import ReplayBuffer
 
 
 def test_update_flops_matches_a_hand_count_for_a_tiny_network():

@@ -15,10 +15,11 @@ import numpy as np
 import pytest
 from helpers_train import assert_same_state, run_tiny, tiny_config
 
-from teac_np import checkpoint, train
-from teac_np.checkpoint import CheckpointError
-from teac_np.evaluate import load_agent
-from teac_np.train import Trainer
+from teac_np.training import checkpoint
+from teac_np.training import loop as train
+from teac_np.training.checkpoint import CheckpointError
+from teac_np.training.evaluate import load_agent
+from teac_np.training.loop import Trainer
 
 
 class Payload:

@@ -10,8 +10,8 @@ import pytest
 from helpers_train import TINY_FLAGS, progress_rows, run_tiny
 
 from teac_np import cli
-from teac_np.config import TEACConfig, field_docs
-from teac_np.evaluate import evaluate_checkpoint
+from teac_np.training.config import TEACConfig, field_docs
+from teac_np.training.evaluate import evaluate_checkpoint
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 CONFIG_FIELDS = [f for f in dataclasses.fields(TEACConfig) if f.name != "variant"]

@@ -13,8 +13,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from teac_np import distributions as dist
-from teac_np import losses, tabular
+from teac_np.core import distributions as dist
+from teac_np.core import losses
+from teac_np.theory import tabular
 
 M0, S0, K, A_STAR = -0.3, 0.7, 1.5, 0.9
 TAU, ETA = 0.005, -1.0

@@ -7,7 +7,7 @@ import json
 
 import pytest
 
-from teac_np.config import VARIANTS, TEACConfig, field_docs, from_dict, make_config
+from teac_np.training.config import VARIANTS, TEACConfig, field_docs, from_dict, make_config
 
 
 def test_every_field_has_a_one_line_docstring():

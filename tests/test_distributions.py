@@ -11,9 +11,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from teac_np import distributions as dist
-from teac_np import nn
-from teac_np.gradcheck import assert_grad, check_grad, vjp_check
+from teac_np.checks.gradcheck import assert_grad, check_grad, vjp_check
+from teac_np.core import distributions as dist
+from teac_np.core import nn
 
 F64 = np.float64
 

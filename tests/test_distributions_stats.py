@@ -1,4 +1,4 @@
-"""Statistical and stability tests of the tanh-Gaussian policy (teac_np.distributions):
+"""Statistical and stability tests of the tanh-Gaussian policy (teac_np.core.distributions):
 Monte Carlo against numerical integrals, and hypothesis property tests for NaN/inf."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from teac_np import distributions as dist
+from teac_np.core import distributions as dist
 
 F64 = np.float64
 

@@ -8,12 +8,13 @@ import sys
 import numpy as np
 import pytest
 
-from teac_np import gradcheck, gradcheck_suite
-from teac_np.gradcheck import CheckResult, assert_grad, check_grad, vjp_check
+from teac_np.checks import gradcheck
+from teac_np.checks import suite as gradcheck_suite
+from teac_np.checks.gradcheck import CheckResult, assert_grad, check_grad, vjp_check
 
 
 def test_gradcheck_report_runs_and_every_component_passes():
-    proc = subprocess.run([sys.executable, "-m", "teac_np.gradcheck"], capture_output=True,
+    proc = subprocess.run([sys.executable, "-m", "teac_np.checks.gradcheck"], capture_output=True,
                           text=True, timeout=120, check=False)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     expected = [r.name for r in gradcheck_suite.run_all(seed=0)]

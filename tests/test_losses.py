@@ -1,6 +1,6 @@
-"""Each loss of teac_np.losses against its equation written out, and its gradient check.
+"""Each loss of teac_np.core.losses against its equation written out, and its gradient check.
 
-The finite-difference checks themselves live in ``teac_np.losses_checks`` (they also feed
+The finite-difference checks themselves live in ``teac_np.checks.loss_checks`` (they also feed
 the ``teac-np gradcheck`` report); each test here runs the one for its equation and adds
 the value and sign properties that a gradient check cannot see.
 """
@@ -10,11 +10,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from teac_np import distributions as dist
-from teac_np import losses
-from teac_np import losses_checks as lc
-from teac_np.gradcheck import assert_grad
-from teac_np.gradcheck_suite import run_all
+from teac_np.checks import loss_checks as lc
+from teac_np.checks.gradcheck import assert_grad
+from teac_np.checks.suite import run_all
+from teac_np.core import distributions as dist
+from teac_np.core import losses
 
 
 def rng(seed=0):

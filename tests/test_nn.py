@@ -9,8 +9,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from teac_np import layers, nn
-from teac_np.gradcheck import assert_grad, check_grad, vjp_check
+from teac_np.checks.gradcheck import assert_grad, check_grad, vjp_check
+from teac_np.core import layers, nn
 
 F64 = np.float64
 

@@ -1,4 +1,4 @@
-"""The notebook helpers in ``teac_np.notebook``: small mode, the figure directory, savefig,
+"""The notebook helpers in ``teac_np.analysis.notebook``: small mode, the figure directory, savefig,
 the repository root, and that importing them does not pull in matplotlib."""
 
 from __future__ import annotations
@@ -12,19 +12,19 @@ from pathlib import Path
 import matplotlib
 import pytest
 
-from teac_np import notebook
+from teac_np.analysis import notebook
 
 matplotlib.use("Agg")
 
 ROOT = Path(__file__).resolve().parents[1]
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-PROBE = ("import json, sys; from teac_np import notebook as nb; "
+PROBE = ("import json, sys; from teac_np.analysis import notebook as nb; "
          "print(json.dumps({'small': nb.SMALL, 'figdir': str(nb.FIGDIR), "
          "'is_dir': nb.FIGDIR.is_dir(), 'mpl': 'matplotlib' in sys.modules}))")
 
 
 def probe(tmp_path, **env):
-    """Import ``teac_np.notebook`` in a fresh interpreter with ``env``; what it reports."""
+    """Import ``teac_np.analysis.notebook`` in a fresh interpreter with ``env``; what it reports."""
     full_env = {k: v for k, v in os.environ.items()
                 if k not in ("TEAC_NP_SMALL", "TEAC_NP_FIGDIR")}
     full_env.update(env)

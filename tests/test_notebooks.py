@@ -80,8 +80,8 @@ def assert_pngs(figdir, names):
 
 def make_fake_results(directory):
     """Tiny runs in the committed layout <variant>_seed<k>; seed 2 left out on purpose."""
-    from teac_np.config import make_config
-    from teac_np.train import Trainer
+    from teac_np.training.config import make_config
+    from teac_np.training.loop import Trainer
 
     for variant in ("teac", "sac"):
         for seed in (0, 1):

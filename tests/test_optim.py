@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from teac_np.optim import Adam, polyak_update
+from teac_np.core.optim import Adam, polyak_update
 
 
 def test_eq46_adam_three_steps_by_hand():

@@ -3,8 +3,8 @@ the ``teac-np plot`` test in test_cli.py)."""
 
 import json
 
-from teac_np.config import make_config
-from teac_np.plotting import group_runs, run_labels
+from teac_np.analysis.plotting import group_runs, run_labels
+from teac_np.training.config import make_config
 
 
 def _config(variant="teac", **overrides):

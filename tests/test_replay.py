@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from teac_np.replay import ReplayBuffer
+from teac_np.training.replay import ReplayBuffer
 
 
 def _fill(buf, n, start=0):

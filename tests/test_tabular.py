@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from teac_np import tabular as tab
+from teac_np.theory import tabular as tab
 
 
 def instance(rng, n_states=None, n_actions=None):

@@ -19,9 +19,11 @@ from helpers_train import (
     tiny_config,
 )
 
-from teac_np import __version__, checkpoint, train
-from teac_np.envs import EnvError
-from teac_np.train import CSV_COLUMNS, Trainer, TrainingError
+from teac_np import __version__
+from teac_np.training import checkpoint
+from teac_np.training import loop as train
+from teac_np.training.envs import EnvError
+from teac_np.training.loop import CSV_COLUMNS, Trainer, TrainingError
 
 
 def test_smoke_run_writes_config_progress_and_checkpoint(tmp_path):
@@ -212,7 +214,7 @@ def test_train_refuses_a_directory_holding_a_run(tmp_path):
 
 
 def test_module_colon_env_id_form_is_accepted_and_a_missing_module_refused(tmp_path):
-    from teac_np.envs import make_env
+    from teac_np.training.envs import make_env
 
     env = make_env("gymnasium.envs.mujoco:Hopper-v5")
     assert env.spec.id == "Hopper-v5"

@@ -20,10 +20,11 @@ from contextlib import contextmanager
 import numpy as np
 from threadpoolctl import threadpool_info, threadpool_limits
 
-from . import bench_floor, bench_peers
-from .agent import TEACAgent
-from .config import make_config
-from .replay import ReplayBuffer
+from teac_np.bench import floor as bench_floor
+from teac_np.bench import peers as bench_peers
+from teac_np.core.agent import TEACAgent
+from teac_np.training.config import make_config
+from teac_np.training.replay import ReplayBuffer
 
 ENV_ID = "Hopper-v5"
 FILL_STEPS = 1_000

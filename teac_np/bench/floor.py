@@ -22,7 +22,7 @@ import time
 
 import numpy as np
 
-from .optim import Adam, polyak_update
+from teac_np.core.optim import Adam, polyak_update
 
 
 def record_matmuls(agent, batch):

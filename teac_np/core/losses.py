@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .distributions import gaussian_entropy
+from teac_np.core.distributions import gaussian_entropy
 
 TINY = float(np.finfo(np.float64).tiny)
 

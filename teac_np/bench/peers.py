@@ -3,7 +3,7 @@ Stable-Baselines3 (PyTorch) and SBX (JAX) at the same settings.
 
 The ceiling counts one update's matmul FLOPs from the layer shapes and divides this machine's
 float32 rate on a 100x256 @ 256x256 product by it. Each peer runs in its own process
-(``python -m teac_np.bench_peers --peer sb3 --threads 1 --steps 2000``) so thread settings
+(``python -m teac_np.bench.peers --peer sb3 --threads 1 --steps 2000``) so thread settings
 and framework imports cannot leak into teac-np's timing or into each other. The settings are
 teac-np's (Table 1): Hopper-v5, batch 100, two hidden layers of 256 for the actor and both
 critics, one gradient step per environment step, a 1e6 buffer, learned temperature. The
@@ -151,7 +151,7 @@ def run_in_subprocess(peer, threads, steps, seed=0, timeout=900, extra=()):
     missing = missing_modules(peer)
     if missing:
         return {"peer": peer, "threads": threads, "missing": missing}
-    cmd = [sys.executable, "-m", "teac_np.bench_peers", "--peer", peer, "--threads",
+    cmd = [sys.executable, "-m", "teac_np.bench.peers", "--peer", peer, "--threads",
            str(threads), "--steps", str(steps), "--seed", str(seed), *extra]
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=False)

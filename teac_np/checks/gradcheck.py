@@ -1,4 +1,4 @@
-"""Finite-difference gradient checks, and a runnable report (``python -m teac_np.gradcheck``).
+"""Finite-difference gradient checks and a runnable report (``python -m teac_np.checks.gradcheck``).
 
 Two checks, both in float64 with centred differences:
 
@@ -118,7 +118,7 @@ def format_report(results):
 
 def main(argv=None):
     """Run every registered check and print the table; exit status 1 if any fails."""
-    from .gradcheck_suite import run_all
+    from teac_np.checks.suite import run_all
 
     results = run_all(seed=0)
     print(format_report(results))

@@ -12,13 +12,13 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from . import distributions as dist
-from . import losses
-from .checkpoint import FORMAT, FORMAT_1
-from .distributions import GaussianActor
-from .nn import TwinQ, cache_rows
-from .optim import Adam, polyak_update
-from .workspace import Workspace
+from teac_np.core import distributions as dist
+from teac_np.core import losses
+from teac_np.core.distributions import GaussianActor
+from teac_np.core.nn import TwinQ, cache_rows
+from teac_np.core.optim import Adam, polyak_update
+from teac_np.core.workspace import Workspace
+from teac_np.training.checkpoint import FORMAT, FORMAT_1
 
 
 class TEACAgent:

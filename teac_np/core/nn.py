@@ -1,6 +1,6 @@
 """Multilayer perceptrons and the twin critics, with explicit backward passes.
 
-As for the layers of ``teac_np.layers``, every forward returns ``(output, cache)`` and
+As for the layers of ``teac_np.core.layers``, every forward returns ``(output, cache)`` and
 every backward takes ``(d_output, cache)``: the cache is *returned*, never stored, because
 one TEAC update runs the same critic on replay actions and on policy actions, and needs the
 critic's gradient with respect to its input action without its parameter gradients.
@@ -12,15 +12,15 @@ The layer functions are pure and written for reading. The MLP methods do their a
 faster: they overwrite only arrays they allocated (ReLU in place, gradients written
 straight into a flat buffer), add a hidden layer's bias as the weight row of a
 column of ones (``derivations/mlp_backprop.md``), skip what the caller does not need, and,
-given a :class:`teac_np.workspace.Workspace`, reuse its arrays instead of allocating new ones.
+given a :class:`teac_np.core.workspace.Workspace`, reuse its arrays instead of allocating new ones.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .layers import ACTIVATIONS
-from .workspace import FRESH, ones
+from teac_np.core.layers import ACTIVATIONS
+from teac_np.core.workspace import FRESH, ones
 
 # --- hot-path helpers -------------------------------------------------------------------
 

@@ -18,12 +18,19 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__, checkpoint
-from .agent import TEACAgent
-from .config import from_dict
-from .envs import ActionScaler, env_state, make_env, restore_env_state, rng_state_json
-from .envs import set_rng_state_json as set_rng
-from .replay import ReplayBuffer
+from teac_np import __version__
+from teac_np.core.agent import TEACAgent
+from teac_np.training import checkpoint
+from teac_np.training.config import from_dict
+from teac_np.training.envs import (
+    ActionScaler,
+    env_state,
+    make_env,
+    restore_env_state,
+    rng_state_json,
+)
+from teac_np.training.envs import set_rng_state_json as set_rng
+from teac_np.training.replay import ReplayBuffer
 
 CSV_COLUMNS = ("step", "wall_time", "eval_return_mean", "eval_return_std", "train_return_recent",
                "critic_loss", "actor_loss", "alpha", "beta", "kl_estimate", "kl_exact",

@@ -12,10 +12,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import distributions as dist
-from . import losses
-from .gradcheck import check_grad, vjp_check
-from .nn import TwinQ
+from teac_np.checks.gradcheck import check_grad, vjp_check
+from teac_np.core import distributions as dist
+from teac_np.core import losses
+from teac_np.core.nn import TwinQ
 
 F64 = np.float64
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import losses
+from teac_np.core import losses
 
 
 @dataclass

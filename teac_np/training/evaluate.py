@@ -7,10 +7,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import checkpoint
-from .agent import TEACAgent
-from .config import from_dict
-from .envs import ActionScaler, make_env
+from teac_np.core.agent import TEACAgent
+from teac_np.training import checkpoint
+from teac_np.training.config import from_dict
+from teac_np.training.envs import ActionScaler, make_env
 
 
 def load_agent(path):

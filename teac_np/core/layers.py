@@ -4,7 +4,7 @@ Every forward function returns ``(output, cache)`` and every backward function t
 ``(d_output, cache)``. The cache is *returned*, never stored on a layer: one TEAC update
 runs the same critic on replay actions and on policy actions, and the actor step needs the
 critic's gradient with respect to its input action while its parameter gradients are
-discarded (see ``derivations/mlp_backprop.md``). ``teac_np.nn`` builds networks from them.
+discarded (see ``derivations/mlp_backprop.md``). ``teac_np.core.nn`` builds networks from them.
 
 Shapes: ``B`` batch, ``I`` input width, ``O`` output width, ``K`` members of an ensemble.
 """

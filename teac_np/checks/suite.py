@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import distributions as dist
-from . import layers, nn
-from .gradcheck import check_grad, vjp_check
-from .losses_checks import LOSS_CHECKS
+from teac_np.checks.gradcheck import check_grad, vjp_check
+from teac_np.checks.loss_checks import LOSS_CHECKS
+from teac_np.core import distributions as dist
+from teac_np.core import layers, nn
 
 F64 = np.float64
 

@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .nn import MLP
-from .workspace import FRESH, ones
+from teac_np.core.nn import MLP
+from teac_np.core.workspace import FRESH, ones
 
 LOG_2PI = float(np.log(2.0 * np.pi))
 LOG_2 = float(np.log(2.0))

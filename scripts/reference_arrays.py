@@ -1,0 +1,95 @@
+"""Record or compare every number a few agent updates produce (bit-identity of refactors).
+
+    python scripts/reference_arrays.py save REF.npz      # at the old commit
+    python scripts/reference_arrays.py compare REF.npz   # at the new one
+
+Each case builds an agent for Hopper's dimensions (11, 3) with Table 1's networks, runs
+updates on fixed synthetic batches and records the diagnostics of every update, the acted
+actions and the final agent state. ``compare`` prints the largest difference per case and
+exits 1 unless every array is equal bit for bit.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+
+try:
+    from teac_np.core.agent import TEACAgent
+    from teac_np.training.config import make_config
+except ImportError:  # the layout before the subpackages
+    from teac_np.agent import TEACAgent
+    from teac_np.config import make_config
+
+CASES = {
+    "teac": {}, "sac": {"variant": "sac"}, "trust-region": {"variant": "trust-region"},
+    "published-code": {"variant": "published-code"}, "dual-adam": {"dual_optimizer": "adam"},
+    "more": {"eta_rule": "more"}, "gac": {"eta_rule": "gac"}, "refresh3": {"old_policy_refresh": 3},
+    "log-duals": {"dual_param": "log"}, "no-squash": {"squash": False},
+}
+OBS, ACT, N, UPDATES = 11, 3, 100, 12
+
+
+def run_case(overrides, dtype):
+    overrides = dict(overrides)
+    variant = overrides.pop("variant", "teac")
+    cfg = make_config(variant, dtype=dtype, **overrides)
+    agent = TEACAgent(OBS, ACT, cfg, np.random.default_rng(7))
+    data = np.random.default_rng(11)
+    out = {}
+    for k in range(UPDATES):
+        s = data.standard_normal((N, OBS)).astype(dtype)
+        a = np.tanh(data.standard_normal((N, ACT))).astype(dtype)
+        r = data.standard_normal(N).astype(dtype)
+        s2 = data.standard_normal((N, OBS)).astype(dtype)
+        d = (data.random(N) < 0.1).astype(dtype)
+        info = agent.update((s, a, r, s2, d))
+        for key, value in info.items():
+            out[f"u{k}.{key}"] = np.asarray(value)
+    out["act.det"] = agent.act(np.linspace(-1, 1, OBS), deterministic=True)
+    out["act.sto"] = agent.act(np.linspace(-1, 1, OBS))
+    for key, value in agent.state().items():
+        out[f"state.{key}"] = np.asarray(value)
+    return out
+
+
+def collect():
+    arrays = {}
+    for name, overrides in CASES.items():
+        for dtype in ("float32", "float64"):
+            for key, value in run_case(overrides, dtype).items():
+                arrays[f"{name}/{dtype}/{key}"] = value
+    return arrays
+
+
+def main(argv):
+    if len(argv) != 2 or argv[0] not in ("save", "compare"):
+        print(__doc__)
+        return 2
+    arrays = collect()
+    if argv[0] == "save":
+        np.savez(argv[1], **arrays)
+        print(f"saved {len(arrays)} arrays to {argv[1]}")
+        return 0
+    ref = np.load(argv[1])
+    worst, unequal = {}, 0
+    for key in ref.files:
+        a, b = ref[key], arrays.get(key)
+        if b is None or a.shape != b.shape:
+            print(f"missing or reshaped: {key}")
+            unequal += 1
+            continue
+        if not np.array_equal(a, b, equal_nan=True):
+            unequal += 1
+            case = key.rsplit("/", 1)[0]
+            diff = float(np.max(np.abs(a.astype(np.float64) - b.astype(np.float64))))
+            worst[case] = max(worst.get(case, 0.0), diff)
+    for case, diff in sorted(worst.items()):
+        print(f"{case}: largest difference {diff:.3e}")
+    print(f"{len(ref.files) - unequal} of {len(ref.files)} reference arrays equal")
+    return 0 if unequal == 0 else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))

@@ -1,0 +1,1 @@
+"""Reading runs: plots, and helpers for the teaching notebooks."""

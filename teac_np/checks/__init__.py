@@ -1,0 +1,1 @@
+"""Gradient checks: finite differences, the registered checks, the report."""

@@ -1,0 +1,1 @@
+"""Training machinery: config, replay buffer, environments, the loop, evaluation, checkpoints."""
