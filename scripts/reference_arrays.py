@@ -27,6 +27,7 @@ CASES = {
     "published-code": {"variant": "published-code"}, "dual-adam": {"dual_optimizer": "adam"},
     "more": {"eta_rule": "more"}, "gac": {"eta_rule": "gac"}, "refresh3": {"old_policy_refresh": 3},
     "log-duals": {"dual_param": "log"}, "no-squash": {"squash": False},
+    "exact-kl": {"target_kl": "exact"},
 }
 OBS, ACT, N, UPDATES = 11, 3, 100, 12
 

@@ -59,6 +59,23 @@ def check_critic_target(rng):
                        grads[k] * g) for k, x in inputs.items()]
 
 
+def check_critic_target_exact_kl(rng):
+    """Eq. 41, KL term in closed form: partials of y w.r.t. r, Q_tar, log π_θ(a'|s') and KL."""
+    n = 6
+    inputs = {"r": rng.standard_normal(n), "q_targ": rng.standard_normal(n),
+              "logp": _log_probs(rng, n)[0], "kl": rng.random(n)}
+    done = np.array([0.0, 1.0, 0.0, 0.0, 1.0, 0.0])
+    g = rng.standard_normal(n)
+
+    def y():
+        return losses.critic_target_exact_kl(inputs["r"], done, inputs["q_targ"],
+                                             inputs["logp"], inputs["kl"], 0.7, 0.4, 0.99)
+
+    grads = y()[1]
+    return [check_grad(f"Eq. 41 critic_target_exact_kl d_{k}", lambda: np.sum(y()[0] * g), x,
+                       grads[k] * g) for k, x in inputs.items()]
+
+
 def check_critic_loss(rng):
     """Eq. 42: d L / d Q_φj for both critics, the target y held fixed."""
     q, y = rng.standard_normal((2, 6)), rng.standard_normal(6)
@@ -220,6 +237,7 @@ def check_full_size_chains(rng):
     ]
 
 
-LOSS_CHECKS = [check_min_double_q, check_critic_target, check_critic_loss, check_actor_loss,
+LOSS_CHECKS = [check_min_double_q, check_critic_target, check_critic_target_exact_kl,
+               check_critic_loss, check_actor_loss,
                check_dual_losses, check_dual_function, check_trust_entropy_value,
                check_actor_chain, check_critic_chain, check_full_size_chains]

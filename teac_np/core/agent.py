@@ -101,6 +101,12 @@ class TEACAgent:
         n = pol.n
         q_targ = self.critic_target.predict(s2, pol.a_pi[n:], self._work["target"])  # (2, N)
         q_targ_min, _ = losses.min_double_q(q_targ)
+        if self.config.target_kl == "exact":  # the KL term in closed form (same expectation)
+            kl = dist.gaussian_kl(pol.mu[n:], pol.log_std[n:], pol.mu_old[n:],
+                                  pol.log_std_old[n:])
+            y, _ = losses.critic_target_exact_kl(r, d, q_targ_min, pol.logp[n:], kl, alpha,
+                                                 beta, self.config.gamma)
+            return y
         y, _ = losses.critic_target(r, d, q_targ_min, pol.logp[n:], pol.logp_old[n:], alpha,
                                     beta, self.config.gamma)
         return y

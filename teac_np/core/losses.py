@@ -48,6 +48,23 @@ def critic_target(r, done, q_targ, logp, logp_old, alpha, beta, gamma):
     return y, grads
 
 
+def critic_target_exact_kl(r, done, q_targ, logp, kl, alpha, beta, gamma):
+    """Eq. 41 with its KL term in closed form: y = r + γ (1 − d) (Q_tar − β log π_θ(a'|s')
+    − α KL(π_θ(·|s') ‖ π_θ̂(·|s'))).
+
+    Eq. 41's bracket is Q_tar − β log π_θ(a'|s') − α [log π_θ(a'|s') − log π_θ̂(a'|s')], and
+    the expectation of the bracketed log-ratio over a' ~ π_θ(·|s') is the KL at s'. This form
+    puts that expectation in place of its one-sample estimate: the same target in
+    expectation, without the log-ratio's sampling noise (``derivations/exact_kl_target.md``).
+    All arrays (N,); ``kl`` is the exact KL per next state. Returns ``(y, grads)`` as
+    :func:`critic_target`.
+    """
+    cont = gamma * (1.0 - done)
+    y = r + cont * (q_targ - beta * logp - alpha * kl)
+    grads = {"r": np.ones_like(y), "q_targ": cont, "logp": -beta * cont, "kl": -alpha * cont}
+    return y, grads
+
+
 def critic_loss(q, y):
     """Eq. 42: L(φ) = Σ_j (1/N) Σ_i (Q_φj(s_i, a_i) − y_i)², y held fixed.
 

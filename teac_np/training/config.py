@@ -65,6 +65,8 @@ class TEACConfig:
     """Learning rate ω_β of β (Table 1)."""
     old_logp_source: str = "same-action"
     """same-action: log π_θ̂ at the action drawn from π_θ (paper); independent-sample: at a fresh sample of π_θ̂ (published code)."""
+    target_kl: str = "sample"
+    """How Eq. 41's KL term enters the critic target: sample (the paper's log-ratio at one a') or exact (the closed-form KL at s', the same in expectation)."""
     actor_old_term: bool = True
     """Keep the −α log π_θ̂(ã|s) term in the actor loss (Eq. 45); the published code drops it."""
     old_policy_refresh: int = 1
@@ -189,10 +191,14 @@ def validate(config):
                 raise ValueError(f"{name} must be > 0 when learned as a logarithm")
     choices = {"eta_rule": ETA_RULES, "dual_param": ("direct", "log"),
                "dual_optimizer": ("sgd", "adam"), "dtype": ("float32", "float64"),
-               "old_logp_source": ("same-action", "independent-sample")}
+               "old_logp_source": ("same-action", "independent-sample"),
+               "target_kl": ("sample", "exact")}
     for name, allowed in choices.items():
         if getattr(config, name) not in allowed:
             raise ValueError(f"{name} must be one of {allowed}, got {getattr(config, name)!r}")
+    if config.target_kl == "exact" and config.old_logp_source != "same-action":
+        raise ValueError("target_kl 'exact' replaces the log-ratio at the same action; it needs "
+                         "old_logp_source 'same-action'")
     if config.log_std_min >= config.log_std_max:
         raise ValueError("log_std_min must be below log_std_max")
     if not config.hidden or any(h <= 0 for h in config.hidden):
