@@ -14,6 +14,8 @@ import typing
 
 from teac_np.training.config import VARIANTS, TEACConfig, field_docs, make_config
 
+EXIT_STOPPED = 130  # a run stopped by Ctrl-C before its last step (the shell's code for SIGINT)
+
 # Short names for the most used fields (the long, field-named flag works too).
 ALIASES = {"total_steps": ["--steps"]}
 
@@ -50,6 +52,9 @@ def build_parser():
     train.add_argument("--variant", choices=VARIANTS, default=None,
                        help="teac (paper), sac (α ≡ 0), trust-region (β ≡ 0), published-code")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
+    train.add_argument("--progress", choices=("bar", "lines", "none"), default=None,
+                       help="bar (default), lines (a 'progress step=…' line every 1,000 "
+                       "steps, for scripts) or none")
     _add_config_flags(train)
 
     ev = sub.add_parser("eval", help="evaluate a checkpoint with the deterministic policy")
@@ -68,6 +73,17 @@ def build_parser():
     from teac_np.bench.speed import add_arguments
 
     add_arguments(bench)
+
+    sweep = sub.add_parser("sweep", help="run every run of a TOML spec (resumable)")
+    sweep.add_argument("spec", metavar="SPEC.toml")
+    sweep.add_argument("--out", required=True, metavar="DIR", help="the sweep's directory")
+    sweep.add_argument("--workers", type=int, default=None,
+                       help="train processes at once (local backend; default: the cores)")
+    sweep.add_argument("--backend", choices=("local", "ray"), default="local")
+    sweep.add_argument("--address", default=None,
+                       help="Ray cluster address (default: a local Ray on this machine)")
+    sweep.add_argument("--retry-failed", action="store_true",
+                       help="start failed runs again (they are skipped otherwise)")
 
     sub.add_parser("gradcheck", help="print the gradient-check report")
     return parser
@@ -93,14 +109,21 @@ def cmd_train(args):
         if not args.out:
             raise ValueError("train needs --out RUN_DIR (or --resume RUN_DIR)")
         config = _config_from_args(args)
-        return _report_run(training.train(config, args.out, progress=not args.no_progress))
-    return _report_run(trainer.run(progress=not args.no_progress))
+        return _report_run(training.train(config, args.out, progress=_progress(args)))
+    return _report_run(trainer.run(progress=_progress(args)))
+
+
+def _progress(args):
+    """The Trainer's progress argument: True (bar), "lines" or False."""
+    choice = args.progress or ("none" if args.no_progress else "bar")
+    return {"bar": True, "lines": "lines", "none": False}[choice]
 
 
 def _report_run(trainer):
+    """One closing line; exit 0 when the run reached its steps, 130 when it was stopped."""
     print(f"stopped at step {trainer.t} of {trainer.config.total_steps}; "
           f"last evaluation return {trainer.last_eval:.1f}; run in {trainer.out}")
-    return 0
+    return 0 if trainer.t >= trainer.config.total_steps else EXIT_STOPPED
 
 
 def cmd_eval(args):
@@ -128,6 +151,20 @@ def cmd_bench(args):
     return bench.run_bench(args)
 
 
+def cmd_sweep(args):
+    from teac_np.training.sweep import run_sweep
+
+    counts = run_sweep(args.spec, args.out, args.workers, args.backend, args.address,
+                       args.retry_failed)
+    total = sum(counts.values())
+    print(f"sweep {args.out}: {counts['finished']} of {total} runs finished, "
+          f"{counts['stopped'] + counts['pending'] + counts['running']} to resume, "
+          f"{counts['failed']} failed")
+    if counts["failed"]:
+        return 2
+    return 0 if counts["finished"] == total else EXIT_STOPPED
+
+
 def cmd_gradcheck(args):
     from teac_np.checks import gradcheck
 
@@ -138,13 +175,14 @@ def main(argv=None):
     from teac_np.training.checkpoint import CheckpointError
     from teac_np.training.envs import EnvError
     from teac_np.training.loop import TrainingError
+    from teac_np.training.sweep import SweepError
 
     args = build_parser().parse_args(argv)
     handler = {"train": cmd_train, "eval": cmd_eval, "plot": cmd_plot, "bench": cmd_bench,
-               "gradcheck": cmd_gradcheck}[args.command]
+               "gradcheck": cmd_gradcheck, "sweep": cmd_sweep}[args.command]
     try:
         return handler(args)
-    except (ValueError, EnvError, CheckpointError, TrainingError, FileExistsError,
+    except (ValueError, EnvError, CheckpointError, TrainingError, SweepError, FileExistsError,
             FileNotFoundError) as exc:
         print(f"teac-np {args.command}: error: {exc}", file=sys.stderr)
         return 2

@@ -30,11 +30,13 @@ from teac_np.training.envs import (
     rng_state_json,
 )
 from teac_np.training.envs import set_rng_state_json as set_rng
+from teac_np.training.provenance import code_commit
 from teac_np.training.replay import ReplayBuffer
 
 CSV_COLUMNS = ("step", "wall_time", "eval_return_mean", "eval_return_std", "train_return_recent",
                "critic_loss", "actor_loss", "alpha", "beta", "kl_estimate", "kl_exact",
                "entropy", "eta", "q_mean", "v_mean", "dual_g", "updates")
+PROGRESS_LINE_EVERY = 1000
 DIAG_KEYS = ("critic_loss", "actor_loss", "alpha", "beta", "kl_estimate", "kl_exact", "entropy",
              "eta", "q_mean", "v_mean", "dual_g")
 
@@ -80,6 +82,7 @@ class Trainer:
         self.out.mkdir(parents=True, exist_ok=True)
         self._write_config()
         bar = _progress_bar(progress, cfg.total_steps, self.t)
+        lines = _ProgressLines(self.t) if progress == "lines" else None
         old_handler = _install_sigint(self._on_sigint)
         start = time.perf_counter() - self.elapsed
         try:
@@ -96,6 +99,8 @@ class Trainer:
                     bar.update(1)
                     if self.t % 200 == 0:
                         bar.set_postfix(self._postfix(), refresh=False)
+                elif lines is not None and self.t % PROGRESS_LINE_EVERY == 0:
+                    lines.report(self.t, cfg.total_steps)
             self.elapsed = time.perf_counter() - start
             self.save()
         finally:
@@ -186,8 +191,21 @@ class Trainer:
                 "beta": f"{self.agent.beta:.3g}", "kl": f"{info.get('kl_exact', float('nan')):.2e}"}
 
     def _write_config(self):
-        data = {"config": self.config.to_dict(), "teac_np_version": __version__}
-        (self.out / "config.json").write_text(json.dumps(data, indent=2) + "\n")
+        """config.json: the config, the version, and every commit the run was made with."""
+        path = self.out / "config.json"
+        commits = []
+        if path.exists() and self.t > 0:  # a resumed run keeps the commits it was made with
+            try:
+                commits = [c for c in json.loads(path.read_text()).get("code_commits", [])
+                           if isinstance(c, str)]
+            except (ValueError, AttributeError, OSError):
+                commits = []
+        commit = code_commit()
+        if commit is not None and commit not in commits:
+            commits.append(commit)
+        data = {"config": self.config.to_dict(), "teac_np_version": __version__,
+                "code_commits": commits}
+        path.write_text(json.dumps(data, indent=2) + "\n")
 
     # --- checkpoints ---------------------------------------------------------------------
 
@@ -264,8 +282,22 @@ def _truncate_progress(path, step):
             writer.writerows(keep)
 
 
+class _ProgressLines:
+    """``progress step=T total=N sps=R`` on stdout: the rate since the previous line (for a
+    sweep's driver reading this run's output)."""
+
+    def __init__(self, step):
+        self.step, self.time = step, time.perf_counter()
+
+    def report(self, step, total):
+        now = time.perf_counter()
+        rate = (step - self.step) / max(now - self.time, 1e-9)
+        print(f"progress step={step} total={total} sps={rate:.1f}", flush=True)
+        self.step, self.time = step, now
+
+
 def _progress_bar(enabled, total, initial):
-    if not enabled:
+    if not enabled or enabled == "lines":
         return None
     from tqdm import tqdm
 

@@ -1,0 +1,329 @@
+"""``teac-np sweep``: every run of a spec, each an ordinary run directory, resumable.
+
+Each run is one ``teac-np train`` process (``--out DIR`` with the run's whole config as
+flags, or ``--resume DIR`` when DIR holds a checkpoint), so a sweep's run is the same run
+typed by hand: same files, same numbers, and ``eval``, ``plot`` and ``--resume`` work on
+it. The local backend keeps ``workers`` such processes going; the Ray backend
+(``sweep_ray.py``) hands each to a Ray task. ``sweep.json`` beside the runs records the
+spec, every run's state (pending, running, finished, stopped, failed with its error) and
+the commits of the code that made it.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import dataclasses
+import fcntl
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+from teac_np.training.sweep_spec import SpecError, expand, load_spec
+
+FORMAT = 1
+STATES = ("pending", "running", "finished", "stopped", "failed")
+EXIT_STOPPED = 130
+_PR_SET_PDEATHSIG = 1
+
+
+class SweepError(ValueError):
+    """A sweep that cannot start (spec, directory, or another sweep's state)."""
+
+
+# --- one run --------------------------------------------------------------------------
+
+
+def train_argv(run, run_dir):
+    """The ``teac-np train`` command of a run: resume if it has a checkpoint, else new."""
+    base = [sys.executable, "-m", "teac_np.cli", "train", "--progress", "lines"]
+    if (run_dir / "checkpoint.npz").exists():
+        return [*base, "--resume", str(run_dir)]
+    return [*base, "--out", str(run_dir), *config_flags(run.config)]
+
+
+def config_flags(config):
+    """Flags that rebuild ``config`` exactly (every field, so no default is relied on)."""
+    flags = ["--variant", config.variant]
+    for name, value in config.to_dict().items():
+        flag = "--" + name.replace("_", "-")
+        if name == "variant" or value is None:
+            continue
+        if isinstance(value, bool):
+            flags.append(flag if value else "--no-" + flag[2:])
+        elif isinstance(value, list):
+            flags += [flag, *(str(v) for v in value)]
+        else:
+            flags += [flag, repr(value) if isinstance(value, float) else str(value)]
+    return flags
+
+
+def clear_partial(run_dir):
+    """A run directory without a checkpoint holds nothing to resume: start it afresh."""
+    if not (run_dir / "checkpoint.npz").exists():
+        for name in ("progress.csv", "config.json"):
+            (run_dir / name).unlink(missing_ok=True)
+
+
+def _die_with_parent():
+    """In the child: SIGKILL when the parent dies (Linux), so no run outlives its worker."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+    except (OSError, AttributeError):
+        pass
+
+
+def start_run(run, run_dir):
+    """Start the run's train process; returns the Popen (stdout, stderr as text pipes)."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    clear_partial(run_dir)
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",
+           "MKL_NUM_THREADS": "1"}
+    return subprocess.Popen(train_argv(run, run_dir), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env,
+                            preexec_fn=_die_with_parent if sys.platform == "linux" else None)
+
+
+def outcome(returncode, stderr_tail, stopping):
+    """(state, error) of a finished train process."""
+    if returncode == 0:
+        return "finished", None
+    if returncode == EXIT_STOPPED or returncode < 0 or (stopping and returncode != 2):
+        why = f"killed by signal {-returncode}" if returncode < 0 else "stopped"
+        return "stopped", why
+    return "failed", stderr_tail or f"exit code {returncode}"
+
+
+def last_error_line(text):
+    lines = [ln for ln in text.strip().splitlines() if ln.strip()]
+    return lines[-1].strip() if lines else ""
+
+
+def read_commits(run_dir):
+    try:
+        commits = json.loads((run_dir / "config.json").read_text()).get("code_commits", [])
+        return [c for c in commits if isinstance(c, str)]
+    except (OSError, ValueError, AttributeError):
+        return []
+
+
+def execute(run, run_dir):
+    """Run one run to its end in a child process (for backends without a driver loop)."""
+    proc = start_run(run, run_dir)
+    _, err = proc.communicate()
+    return outcome(proc.returncode, last_error_line(err), False)
+
+
+# --- the sweep's record ---------------------------------------------------------------
+
+
+@dataclasses.dataclass
+class Sweep:
+    """The runs of a spec under ``out`` and their states (``sweep.json``)."""
+
+    spec_path: Path
+    out: Path
+    spec: dict
+    runs: list
+    record: dict
+
+    @classmethod
+    def open(cls, spec_path, out):
+        spec_path, out = Path(spec_path), Path(out)
+        spec = load_spec(spec_path)
+        runs = expand(spec, str(spec_path))
+        record = {"format": FORMAT, "spec_file": str(spec_path), "spec": spec,
+                  "runs": {r.name: {"state": "pending", "config": r.config.to_dict()}
+                           for r in runs}}
+        path = out / "sweep.json"
+        if path.exists():
+            record = _merge_record(path, record)
+        return cls(spec_path, out, spec, runs, record)
+
+    def state(self, name):
+        return self.record["runs"][name]["state"]
+
+    def set(self, name, state, error=None, **extra):
+        entry = self.record["runs"][name]
+        entry["state"] = state
+        entry.pop("error", None)
+        if error:
+            entry["error"] = error
+        entry.update(extra)
+        commits = read_commits(self.out / name)
+        if commits:
+            entry["code_commits"] = commits
+        self.save()
+
+    def save(self):
+        self.out.mkdir(parents=True, exist_ok=True)
+        tmp = self.out / "sweep.json.tmp"
+        tmp.write_text(json.dumps(self.record, indent=2, default=str) + "\n")
+        os.replace(tmp, self.out / "sweep.json")
+
+    def todo(self, retry_failed=False):
+        """Runs to start now: all but the finished ones (and the failed, unless retried)."""
+        skip = {"finished"} | (set() if retry_failed else {"failed"})
+        return [r for r in self.runs if self.state(r.name) not in skip]
+
+    def counts(self):
+        states = [self.state(r.name) for r in self.runs]
+        return {s: states.count(s) for s in STATES}
+
+
+def _merge_record(path, fresh):
+    """The saved record, after checking it holds the same runs as the spec."""
+    try:
+        saved = json.loads(path.read_text())
+        runs = saved["runs"]
+        if not isinstance(runs, dict):
+            raise TypeError("runs is not a table")
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise SweepError(f"{path}: not a sweep record ({exc})") from None
+    if set(runs) != set(fresh["runs"]):
+        extra = sorted(set(runs) ^ set(fresh["runs"]))[0]
+        raise SweepError(f"{path} was made from another spec (run {extra} is in one and not "
+                         "the other); use another --out")
+    for name, entry in fresh["runs"].items():
+        if runs[name].get("config") != entry["config"]:
+            raise SweepError(f"{path}: run {name} has another config in this spec; use "
+                             "another --out")
+        state = runs[name].get("state")
+        entry.update({k: v for k, v in runs[name].items() if k != "config"})
+        entry["state"] = state if state in STATES else "pending"
+    return fresh
+
+
+class DirLock:
+    """An exclusive ``flock`` on ``DIR/NAME`` held while the block runs (the kernel drops it
+    when the process dies); a second holder gets an error naming the first one's PID."""
+
+    def __init__(self, directory, name, what):
+        self.path, self.what, self.fh = Path(directory) / name, what, None
+
+    def __enter__(self):
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.fh = open(self.path, "a+")
+        try:
+            fcntl.flock(self.fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self.fh.seek(0)
+            holder = self.fh.read().strip() or "unknown"
+            self.fh.close()
+            raise SweepError(f"{self.path.parent} is in use by another {self.what} "
+                             f"(PID {holder})") from None
+        self.fh.seek(0)
+        self.fh.truncate()
+        self.fh.write(str(os.getpid()))
+        self.fh.flush()
+        return self
+
+    def __exit__(self, *exc):
+        self.fh.close()
+        return False
+
+
+# --- the local backend ----------------------------------------------------------------
+
+
+class LocalPool:
+    """Up to ``workers`` train processes at once; a progress line every ``every`` seconds."""
+
+    def __init__(self, sweep, workers, every=10.0, stream=sys.stdout):
+        self.sweep, self.workers, self.every, self.stream = sweep, workers, every, stream
+        self.running = {}  # name -> (Popen, reader thread, progress dict)
+        self.stopping = False
+
+    def _on_sigint(self, signum, frame):
+        self.stopping = True
+        for proc, _, _ in self.running.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+
+    def run(self, retry_failed=False):
+        queue = list(self.sweep.todo(retry_failed))
+        old = signal.signal(signal.SIGINT, self._on_sigint)
+        last = 0.0
+        try:
+            while (queue and not self.stopping) or self.running:
+                while queue and not self.stopping and len(self.running) < self.workers:
+                    self._start(queue.pop(0))
+                self._reap()
+                if time.monotonic() - last >= self.every:
+                    self._display()
+                    last = time.monotonic()
+                time.sleep(0.2)
+        finally:
+            signal.signal(signal.SIGINT, old)
+        self._display()
+        return self.sweep.counts()
+
+    def _start(self, run):
+        run_dir = self.sweep.out / run.name
+        proc = start_run(run, run_dir)
+        progress = {"step": 0, "sps": 0.0, "err": []}
+        reader = threading.Thread(target=_read_progress, args=(proc, progress), daemon=True)
+        reader.start()
+        self.running[run.name] = (proc, reader, progress)
+        self.sweep.set(run.name, "running", pid=proc.pid)
+
+    def _reap(self):
+        for name, (proc, reader, progress) in list(self.running.items()):
+            if proc.poll() is None:
+                continue
+            reader.join(timeout=5)
+            state, error = outcome(proc.returncode, last_error_line("".join(progress["err"])),
+                                   self.stopping)
+            self.sweep.set(name, state, error)
+            del self.running[name]
+            if state == "failed":
+                print(f"sweep: {name} failed: {error}", file=self.stream, flush=True)
+
+    def _display(self):
+        counts = self.sweep.counts()
+        rate = sum(p["sps"] for _, _, p in self.running.values())
+        steps = ", ".join(f"{name} {p['step']:,}" for name, (_, _, p) in self.running.items())
+        print(f"sweep {self.sweep.out}: {counts['finished']}/{len(self.sweep.runs)} finished, "
+              f"{len(self.running)} running ({steps or '-'}), {counts['failed']} failed; "
+              f"{rate:.0f} env-steps/s", file=self.stream, flush=True)
+
+
+def _read_progress(proc, progress):
+    """Follow a train process's ``progress step=… sps=…`` lines; keep its stderr."""
+    err_thread = threading.Thread(target=lambda: progress["err"].extend(proc.stderr),
+                                  daemon=True)
+    err_thread.start()
+    for line in proc.stdout:
+        if line.startswith("progress "):
+            fields = dict(kv.split("=", 1) for kv in line.split()[1:] if "=" in kv)
+            try:
+                progress["step"], progress["sps"] = int(fields["step"]), float(fields["sps"])
+            except (KeyError, ValueError):
+                pass
+    err_thread.join(timeout=5)
+
+
+def run_sweep(spec_path, out, workers=None, backend="local", address=None,
+              retry_failed=False, every=10.0, stream=sys.stdout):
+    """Run (or resume) every run of a spec under ``out``; returns the counts of each state."""
+    sweep = Sweep.open(spec_path, out)
+    if workers is not None and workers < 1:
+        raise SweepError(f"--workers must be >= 1, got {workers}")
+    with DirLock(sweep.out, "sweep.lock", "sweep"):
+        for run in sweep.runs:  # a driver that died left runs marked running
+            if sweep.state(run.name) == "running":
+                sweep.record["runs"][run.name]["state"] = "stopped"
+        sweep.save()
+        if backend == "ray":
+            from teac_np.training.sweep_ray import run_ray
+
+            return run_ray(sweep, address, retry_failed, stream)
+        pool = LocalPool(sweep, workers or os.cpu_count() or 1, every, stream)
+        return pool.run(retry_failed)
+
+
+__all__ = ["run_sweep", "Sweep", "SweepError", "SpecError", "execute", "DirLock"]

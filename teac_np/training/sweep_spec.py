@@ -1,0 +1,230 @@
+"""Sweep specs: a TOML file that names a base config and the values to sweep.
+
+    [base]                      # any train field, by its config name
+    env = "Hopper-v5"
+    total_steps = 100_000
+
+    [grid]                      # the runs are the product of these lists
+    variant = ["teac", "sac"]
+    seed = [0, 1, 2]
+
+    [[zip]]                     # optional groups of values that go together, index by index;
+    label = ["small", "large"]  # ``label`` (optional) names the group's entry in run paths
+    tau = [0.005, 0.1]
+
+Every run is ``make_config`` of the base, then its grid and zip values; a run's directory is
+its swept values in spec order, ``seed`` last (``variant=teac/tau=0.01/seed=2``), or the
+zip group's ``label`` in place of the group's other values. Runs are ordered seed-major, so
+a sweep stopped half-way has the same seeds done for every setting.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+import re
+import tomllib
+import typing
+from dataclasses import dataclass
+from pathlib import Path
+
+from teac_np.training.config import TEACConfig, make_config
+
+SECTIONS = ("base", "grid", "zip")
+_SAFE = re.compile(r"^[A-Za-z0-9._+-]+$")
+
+
+class SpecError(ValueError):
+    """A spec that cannot be run; the message names the file and the key."""
+
+
+@dataclass(frozen=True)
+class Run:
+    """One run of a sweep: its directory name, the values it sets, and its config."""
+
+    name: str
+    values: dict
+    config: TEACConfig
+
+
+def _field_types():
+    hints = typing.get_type_hints(TEACConfig)
+    return {f.name: hints[f.name] for f in dataclasses.fields(TEACConfig)}
+
+
+def _check_value(where, name, value, kind):
+    """TOML value ``value`` for config field ``name``, as the field's type, or a SpecError."""
+    kinds = [t for t in typing.get_args(kind) if t is not type(None)] or [kind]
+    if value is None or (isinstance(value, str) and value == "none" and type(None) in
+                         typing.get_args(kind)):
+        if type(None) in typing.get_args(kind):
+            return None
+    base = kinds[0]
+    if name == "hidden":
+        if not (isinstance(value, list) and value and all(type(v) is int for v in value)):
+            raise SpecError(f"{where}: hidden must be a list of integer widths, got {value!r}")
+        return tuple(value)
+    if base is bool:
+        ok = isinstance(value, bool)
+    elif base is int:
+        ok = type(value) is int
+    elif base is float:
+        ok = type(value) in (int, float) and math.isfinite(value)
+        value = float(value) if ok else value
+    else:
+        ok = isinstance(value, str)
+    if not ok:
+        raise SpecError(f"{where}: {name} must be {base.__name__}, got {value!r}")
+    return value
+
+
+def _value_text(value):
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, tuple):
+        return "x".join(str(v) for v in value)
+    return str(value)
+
+
+def load_spec(path):
+    """The parsed TOML of ``path`` (a dict), or a SpecError naming the file."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise SpecError(f"{path}: no such spec file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SpecError(f"{path}: cannot read: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(f"{path}: not valid TOML: {exc}") from None
+
+
+def expand(spec, where="spec"):
+    """The runs of a parsed spec, validated: every config built before anything runs."""
+    unknown = set(spec) - set(SECTIONS)
+    if unknown:
+        raise SpecError(f"{where}: unknown section {sorted(unknown)[0]!r}; sections are "
+                        f"{', '.join(SECTIONS)}")
+    types = _field_types()
+    base = _table(spec.get("base", {}), f"{where} [base]")
+    for name, value in base.items():
+        _known(where + " [base]", name, types)
+        base[name] = _check_value(f"{where} [base]", name, value, types[name])
+    axes = []  # each axis: (keys, list of value tuples, label or None)
+    for name, values in _table(spec.get("grid", {}), f"{where} [grid]").items():
+        _known(where + " [grid]", name, types)
+        values = _list(f"{where} [grid] {name}", values)
+        axes.append(((name,), [(_check_value(f"{where} [grid] {name}", name, v, types[name]),)
+                               for v in values], None))
+    zips = spec.get("zip", [])
+    if not isinstance(zips, list):
+        raise SpecError(f"{where}: zip must be an array of tables ([[zip]])")
+    labels = 0
+    for k, group in enumerate(zips):
+        group = _table(group, f"{where} [[zip]] #{k + 1}")
+        axes.append(_zip_axis(f"{where} [[zip]] #{k + 1}", group, types))
+        labels += "label" in group
+    if labels > 1:
+        raise SpecError(f"{where}: only one [[zip]] group may have a label")
+    names = [key for keys, _, _ in axes for key in keys]
+    repeated = {n for n in names if names.count(n) > 1} | (set(names) & set(base))
+    if repeated:
+        raise SpecError(f"{where}: {sorted(repeated)[0]} is set in more than one place")
+    return _runs(where, base, axes)
+
+
+def _runs(where, base, axes):
+    axes = sorted(axes, key=lambda ax: ax[0] == ("seed",))  # seed last in the path
+    seed_axis = [ax for ax in axes if ax[0] == ("seed",)]
+    other = [ax for ax in axes if ax[0] != ("seed",)]
+    runs, seen = [], {}
+    outer = seed_axis[0][1] if seed_axis else [()]
+    for seed_values in outer:
+        for combo in itertools.product(*(ax[1] for ax in other)):
+            values, parts = dict(base), []
+            for (keys, _, label), entry in zip(other, combo, strict=True):
+                if label is not None:
+                    parts.append(f"label={entry[0]}")
+                    entry = entry[1:]
+                    keys = keys[1:]
+                for key, value in zip(keys, entry, strict=True):
+                    values[key] = value
+                    if label is None:
+                        parts.append(f"{key}={_value_text(value)}")
+            if seed_axis:
+                values["seed"] = seed_values[0]
+                parts.append(f"seed={seed_values[0]}")
+            name = "/".join(parts) or "run"
+            runs.append(Run(name, values, _config(where, name, values)))
+    for run in runs:
+        key = tuple(sorted(run.config.to_dict().items(), key=lambda kv: kv[0]))
+        key = repr(key)
+        if key in seen:
+            raise SpecError(f"{where}: runs {seen[key]} and {run.name} have the same config "
+                            "(a duplicate run)")
+        seen[key] = run.name
+    return runs
+
+
+def _zip_axis(where, group, types):
+    if not group:
+        raise SpecError(f"{where}: an empty zip group")
+    lengths = set()
+    columns = {}
+    for name, values in group.items():
+        if name != "label":
+            _known(where, name, types)
+        columns[name] = _list(f"{where} {name}", values)
+        lengths.add(len(columns[name]))
+    if len(lengths) != 1:
+        raise SpecError(f"{where}: the lists of a zip group must have one length, got "
+                        f"{', '.join(f'{k}: {len(v)}' for k, v in columns.items())}")
+    keys = (["label"] if "label" in columns else []) + [k for k in columns if k != "label"]
+    if "label" in columns:
+        for value in columns["label"]:
+            if not (isinstance(value, str) and _SAFE.match(value)):
+                raise SpecError(f"{where}: label {value!r} must be letters, digits, . _ + -")
+        if len(set(columns["label"])) != len(columns["label"]):
+            raise SpecError(f"{where}: labels repeat")
+    rows = []
+    for i in range(lengths.pop()):
+        rows.append(tuple(columns[k][i] if k == "label" else
+                          _check_value(f"{where} {k}", k, columns[k][i], types[k])
+                          for k in keys))
+    return tuple(keys), rows, "label" if "label" in columns else None
+
+
+def _config(where, name, values):
+    values = dict(values)
+    variant = values.pop("variant", "teac")
+    for key, value in values.items():
+        if isinstance(value, str) and not _SAFE.match(value) and key != "env":
+            raise SpecError(f"{where}: run {name}: {key} {value!r} has characters a run "
+                            "directory cannot carry")
+    if "/" in str(values.get("env", "")) or ".." in str(values.get("env", "")):
+        raise SpecError(f"{where}: run {name}: env {values['env']!r} cannot name a directory")
+    try:
+        return make_config(variant, **values)
+    except ValueError as exc:
+        raise SpecError(f"{where}: run {name}: {exc}") from None
+
+
+def _known(where, name, types):
+    if name not in types:
+        raise SpecError(f"{where}: unknown config field {name!r}")
+
+
+def _table(value, where):
+    if not isinstance(value, dict):
+        raise SpecError(f"{where} must be a table")
+    return dict(value)
+
+
+def _list(where, values):
+    if not isinstance(values, list):
+        raise SpecError(f"{where}: must be a list of values, got {values!r}")
+    if not values:
+        raise SpecError(f"{where}: an empty list (a sweep needs at least one value)")
+    return values
