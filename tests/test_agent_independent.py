@@ -1,0 +1,100 @@
+"""The agent's acting, its exact-KL diagnostic and its projected Adam duals, checked against
+``helpers_independent.py`` (the networks and densities written without ``teac_np.core``).
+
+Each test here was written against a deliberate bug that the rest of the suite let
+through (issue 10); the docstring names it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from helpers_agent import ACT, OBS, make_agent, make_batch, noise
+from helpers_independent import actor_gaussian, kl_normal
+
+
+def _gaussian(agent, flat, s):
+    return actor_gaussian(flat, agent.config, agent.obs_dim, agent.act_dim, s)
+
+
+def test_eq11_deterministic_action_is_tanh_of_the_mean():
+    """Bug caught: ``act(deterministic=True)`` returning μ instead of tanh μ."""
+    agent = make_agent()
+    agent.actor.flat[...] *= 3.0  # means well outside [-1, 1], where tanh μ ≠ μ
+    obs = np.random.default_rng(3).standard_normal((5, OBS))
+    mu, _ = _gaussian(agent, agent.actor.flat, obs)
+    assert np.max(np.abs(mu)) > 1.0
+    for k in range(5):
+        np.testing.assert_allclose(agent.act(obs[k], deterministic=True), np.tanh(mu[k]),
+                                   rtol=1e-12, atol=1e-14)
+
+
+def test_eq11_unsquashed_deterministic_action_is_the_mean():
+    agent = make_agent(squash=False)
+    obs = np.random.default_rng(4).standard_normal(OBS)
+    mu, _ = _gaussian(agent, agent.actor.flat, obs[None, :])
+    np.testing.assert_allclose(agent.act(obs, deterministic=True), mu[0], rtol=1e-12)
+
+
+def test_eq11_stochastic_action_is_tanh_of_mu_plus_sigma_xi():
+    """Bug caught: ``act`` sampling tanh(μ + ξ) or tanh μ, ignoring σ.
+
+    The log-std is clamped at −1.5 (σ ≈ 0.22, far from 1), so atanh of 4,000 actions must
+    have mean μ and standard deviation σ in each dimension (standard errors 0.004, 0.003).
+    """
+    agent = make_agent(log_std_max=-1.5)
+    obs = np.random.default_rng(5).standard_normal(OBS)
+    mu, log_std = _gaussian(agent, agent.actor.flat, obs[None, :])
+    np.testing.assert_array_equal(log_std, -1.5)
+    u = np.arctanh(np.array([agent.act(obs) for _ in range(4000)]))  # (4000, A)
+    assert u.shape == (4000, ACT)
+    np.testing.assert_allclose(u.mean(axis=0), mu[0], atol=0.02)
+    np.testing.assert_allclose(u.std(axis=0), np.exp(-1.5), rtol=0.05)
+
+
+def test_eq47_kl_exact_is_kl_of_the_policy_from_the_old_policy():
+    """Bug caught: ``kl_exact`` computed as KL(π_θ̂ ‖ π_θ) instead of KL(π_θ ‖ π_θ̂).
+
+    Both policies are those of the update's loss, before the actor step and before θ̂ ← θ;
+    the mean over the s rows of the closed-form KL of their Gaussians (tanh, a bijection,
+    leaves the KL unchanged). The old actor differs in its log-std head, where the KL is
+    not symmetric, so the reversed KL differs by far more than the tolerance.
+    """
+    agent = make_agent(perturb_old=0.3)
+    theta, theta_hat = agent.actor.flat.copy(), agent.old_actor.flat.copy()
+    batch = make_batch()
+    info = agent.update(batch, xi=noise())
+    s = batch[0]
+    p, q = _gaussian(agent, theta, s), _gaussian(agent, theta_hat, s)
+    forward, reverse = np.mean(kl_normal(*p, *q)), np.mean(kl_normal(*q, *p))
+    assert abs(forward - reverse) > 1e-2 * forward
+    assert info["kl_exact"] == pytest.approx(forward, rel=1e-10)
+
+
+@pytest.mark.parametrize("param", ["direct", "log"])
+def test_eq49_adam_duals_stay_nonnegative(param):
+    """Bug caught: Adam on direct duals without the projection onto [0, ∞).
+
+    Both constraints are slack (τ = 1, η = −50), so both gradients keep one sign and
+    Adam moves each dual down by about its learning rate, 0.3, per update: from 0.7 and
+    0.4, the unprojected values would be negative within three updates. Projected,
+    they reach exactly 0 (complementary slackness); on the log scale they stay positive.
+    """
+    agent = make_agent(tau=1.0, eta=-50.0, lr_alpha=0.3, lr_beta=0.3, dual_optimizer="adam",
+                       dual_param=param)
+    for k in range(6):
+        agent.update(make_batch(k), xi=noise(40 + k))
+        assert agent.alpha >= 0.0 and agent.beta >= 0.0
+        if param == "log":
+            assert agent.alpha > 0.0 and agent.beta > 0.0
+    if param == "direct":
+        assert agent.alpha == 0.0 and agent.beta == 0.0
+
+
+def test_eq49_adam_direct_dual_first_step_is_minus_lr_times_sign():
+    """Adam's first step on α itself moves it by lr·sign(∂L/∂α) = lr·sign(τ − KL̂)."""
+    agent = make_agent(perturb_old=0.5, lr_alpha=0.05, dual_optimizer="adam")
+    info = agent.update(make_batch(), xi=noise())
+    sign = np.sign(agent.config.tau - info["kl_estimate"])
+    assert agent.alpha == pytest.approx(0.7 - 0.05 * sign, rel=1e-6)
+
