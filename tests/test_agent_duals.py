@@ -21,18 +21,26 @@ from helpers_agent import (
     target_y,
     twin_min,
 )
+from helpers_independent import policy_logps
 
 from teac_np.checks.gradcheck import assert_grad, check_grad
 
 
 @pytest.mark.parametrize(("perturb_old", "rises"), [(0.5, True), (0.0, False)])
 def test_eq47_eq49_alpha_rises_iff_kl_estimate_exceeds_tau(perturb_old, rises):
-    agent = make_agent(perturb_old=perturb_old)
-    run = run_update(agent)
-    kl = run.info["kl_estimate"]
-    assert (kl > agent.config.tau) == rises
-    assert (agent.alpha > 0.7) == rises
-    assert agent.alpha == pytest.approx(0.7 + agent.config.lr_alpha * (kl - agent.config.tau))
+    """α ← α + ω_α (KL̂ − τ), KL̂ = mean over the s rows of log π_θ(ã|s) − log π_θ̂(ã|s),
+    computed here with the independent networks and density (not the agent's diagnostics).
+    θ̂ = θ makes KL̂ exactly 0, and α must still fall by ω_α τ; ω_α is large enough that
+    each step is far above the tolerance."""
+    agent = make_agent(perturb_old=perturb_old, lr_alpha=0.5)
+    theta, theta_hat = agent.actor.flat.copy(), agent.old_actor.flat.copy()
+    batch, xi = make_batch(), noise()
+    agent.update(batch, xi=xi)
+    _, _, logp, logp_old = policy_logps(agent, theta, theta_hat, batch[0], xi[:N])
+    kl, tau = float(np.mean(logp - logp_old)), agent.config.tau
+    assert (kl > tau) == rises and (agent.alpha > 0.7) == rises
+    assert agent.alpha == pytest.approx(0.7 + 0.5 * (kl - tau), rel=1e-10, abs=1e-12)
+    assert abs(agent.alpha - 0.7) > 1e-3
 
 
 @pytest.mark.parametrize(("eta", "rises"), [(5.0, True), (-50.0, False)])

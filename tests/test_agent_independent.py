@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from helpers_agent import ACT, OBS, make_agent, make_batch, noise
-from helpers_independent import actor_gaussian, kl_normal
+from helpers_agent import ACT, OBS, TOL, H, N, capture, make_agent, make_batch, noise
+from helpers_independent import actor_gaussian, actor_heads, kl_normal, policy_logps, twin_q
+
+from teac_np.checks.gradcheck import assert_grad, check_grad
 
 
 def _gaussian(agent, flat, s):
@@ -98,3 +100,47 @@ def test_eq49_adam_direct_dual_first_step_is_minus_lr_times_sign():
     sign = np.sign(agent.config.tau - info["kl_estimate"])
     assert agent.alpha == pytest.approx(0.7 - 0.05 * sign, rel=1e-6)
 
+
+
+# --- the log-std clamp in the actor's backward pass ------------------------------------
+
+
+def _clamp_between_rows(agent, s, s2):
+    """A log_std_max in the widest gap between the raw log-stds of the s and s' rows."""
+    raw = np.concatenate([_gaussian_raw(agent, s), _gaussian_raw(agent, s2)]).ravel()
+    middle = np.sort(raw)[raw.size // 4 : 3 * raw.size // 4]
+    widest = int(np.argmax(np.diff(middle)))
+    return 0.5 * (middle[widest] + middle[widest + 1]), 0.5 * (middle[widest + 1] - middle[widest])
+
+
+def _gaussian_raw(agent, s):
+    return actor_heads(agent.actor.flat, agent.config, agent.obs_dim, agent.act_dim, s)[1]
+
+
+def test_eq45_actor_gradient_masks_the_log_std_clamp_of_the_s_rows():
+    """Bug caught: the actor's backward using the clamp mask of the s' rows.
+
+    log_std_max is set between the raw log-stds so that the clamp is active at some
+    (row, dimension) of the s rows and not of the s' rows, or the other way round. The
+    gradient handed to Adam must match centred differences of Eq. 45 written with the
+    independent networks and density, from the parameters before the update.
+    """
+    batch, xi = make_batch(), noise()
+    s, s2 = batch[0], batch[3]
+    limit, margin = _clamp_between_rows(make_agent(), s, s2)
+    agent = make_agent(log_std_max=limit)
+    raw_s, raw_s2 = _gaussian_raw(agent, s), _gaussian_raw(agent, s2)
+    assert np.any((raw_s < limit) != (raw_s2 < limit)) and margin > 1e-3
+    assert 0 < np.sum(raw_s > limit) < raw_s.size
+    theta, theta_hat = agent.actor.flat.copy(), agent.old_actor.flat.copy()
+    seen = capture(agent)
+    agent.update(batch, xi=xi)
+    critic = agent.critic.flat.copy()  # Eq. 44: the critics after their step
+    alpha, beta = 0.7, 0.4
+
+    def loss():
+        _, a_pi, logp, logp_old = policy_logps(agent, theta, theta_hat, s, xi[:N])
+        q = twin_q(critic, agent.config, OBS, ACT, s, a_pi)
+        return np.mean((alpha + beta) * logp - alpha * logp_old - np.minimum(q[0], q[1]))
+
+    assert_grad(check_grad("actor gradient", loss, theta, seen["actor"], TOL, H))
