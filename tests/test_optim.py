@@ -138,3 +138,28 @@ def test_eq43_polyak_converges_geometrically_to_a_fixed_source():
     for _ in range(100):
         polyak_update(target, source, 0.05)
     np.testing.assert_allclose(target, (1.0 - 0.95**100) * source, rtol=1e-12)
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_eq46_adam_flush_zeroes_only_subnormal_moments(dtype):
+    """Every ``flush_every`` steps, moments below the smallest normal float become 0, and
+    no other: entries that land at 1.5 and 0.5 times that float after the decay (and the
+    ordinary ones) pin the threshold within a factor of 3, so one far above the subnormal
+    range would zero moments that still move the parameters."""
+    tiny, k = float(np.finfo(dtype).tiny), Adam.flush_every
+    m0 = np.array([1.5 * tiny / 0.9**k, 0.5 * tiny / 0.9**k, 1e-20, 0.3], dtype=dtype)
+    v0 = np.array([1.5 * tiny / 0.999**k, 0.5 * tiny / 0.999**k, 1e-20, 0.2], dtype=dtype)
+    opt = Adam(np.zeros(4, dtype=dtype), lr=1e-3)
+    opt.m[...], opt.v[...] = m0, v0
+    m_plain, v_plain = m0.copy(), v0.copy()
+    for _ in range(k):  # zero gradients: the moments only decay
+        opt.step(np.zeros(4, dtype=dtype))
+        m_plain *= dtype(0.9)
+        v_plain *= dtype(0.999)
+    assert opt.t == k
+    np.testing.assert_array_equal(opt.m[[1]], 0.0)
+    np.testing.assert_array_equal(opt.v[[1]], 0.0)
+    keep = [0, 2, 3]
+    np.testing.assert_allclose(opt.m[keep], m_plain[keep], rtol=1e-5)
+    np.testing.assert_allclose(opt.v[keep], v_plain[keep], rtol=1e-5)
+    assert np.all(opt.m[keep] > 0) and np.all(opt.v[keep] > 0)
