@@ -1,15 +1,17 @@
 """Shared by the agent tests: a small float64 agent, its batch and noise, captures of the
 gradients handed to Adam, and the Eq. 41 / 42 / 45 objectives written out independently of
-``teac_np.core.losses`` for finite differences."""
+``teac_np.core.losses`` for finite differences. Their log-densities come from
+``helpers_independent`` (not ``teac_np.core.distributions``), so a mistake in the
+tanh-Gaussian density cannot cancel between the agent and these objectives."""
 
 from __future__ import annotations
 
 from types import SimpleNamespace
 
 import numpy as np
+from helpers_independent import tanh_normal_log_density
 
 from teac_np.checks.gradcheck import check_grad
-from teac_np.core import distributions as dist
 from teac_np.core.agent import TEACAgent
 from teac_np.training.config import VARIANT_PRESETS, make_config
 
@@ -75,13 +77,15 @@ def run_update(agent, batch=None, xi=None, xi_old=None):
 
 
 def policy_sample(actor, s, xi):
+    """u = μ + σξ, a = tanh u and log π(a|s), the density from ``helpers_independent``."""
     mu, log_std, _ = actor.forward(s)
-    return dist.sample(mu, log_std, xi)  # u, a, log π(a|s)
+    u = mu + np.exp(log_std) * xi
+    return u, np.tanh(u), tanh_normal_log_density(u, mu, log_std)
 
 
 def old_logp_at(old, s, u):
     mu, log_std, _ = old.forward(s)
-    return dist.log_prob_from_u(u, mu, log_std)
+    return tanh_normal_log_density(u, mu, log_std)
 
 
 def twin_min(critic, s, a):
