@@ -46,7 +46,7 @@ class TEACConfig:
     eta_rule: str = "constant"
     """How η is set: constant, more (Eq. 38) or gac (Eq. 39)."""
     eta_gamma: float = 0.99
-    """The entropy-reduction factor γ of the MORE and GAC rules (Eq. 38, 39)."""
+    """The factor γ of the MORE and GAC rules (Eq. 38, 39); the paper gives no value, 0.99 is a project choice."""
     alpha_init: float = 1.0
     """Initial KL dual variable α (published code: 1.0)."""
     beta_init: float = 1.0
