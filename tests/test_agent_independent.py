@@ -19,8 +19,11 @@ def _gaussian(agent, flat, s):
     return actor_gaussian(flat, agent.config, agent.obs_dim, agent.act_dim, s)
 
 
-def test_eq11_deterministic_action_is_tanh_of_the_mean():
-    """Bug caught: ``act(deterministic=True)`` returning μ instead of tanh μ."""
+def test_eq13_deterministic_action_is_tanh_of_the_mean():
+    """a = f_θ(ξ; s) at ξ = 0, tanh μ.
+
+    Bug caught: ``act(deterministic=True)`` returning μ instead of tanh μ.
+    """
     agent = make_agent()
     agent.actor.flat[...] *= 3.0  # means well outside [-1, 1], where tanh μ ≠ μ
     obs = np.random.default_rng(3).standard_normal((5, OBS))
@@ -31,15 +34,17 @@ def test_eq11_deterministic_action_is_tanh_of_the_mean():
                                    rtol=1e-12, atol=1e-14)
 
 
-def test_eq11_unsquashed_deterministic_action_is_the_mean():
+def test_eq13_unsquashed_deterministic_action_is_the_mean():
     agent = make_agent(squash=False)
     obs = np.random.default_rng(4).standard_normal(OBS)
     mu, _ = _gaussian(agent, agent.actor.flat, obs[None, :])
     np.testing.assert_allclose(agent.act(obs, deterministic=True), mu[0], rtol=1e-12)
 
 
-def test_eq11_stochastic_action_is_tanh_of_mu_plus_sigma_xi():
-    """Bug caught: ``act`` sampling tanh(μ + ξ) or tanh μ, ignoring σ.
+def test_eq13_stochastic_action_is_tanh_of_mu_plus_sigma_xi():
+    """a = f_θ(ξ; s) = tanh(μ + σξ), ξ ~ N(0, I).
+
+    Bug caught: ``act`` sampling tanh(μ + ξ) or tanh μ, ignoring σ.
 
     The log-std is clamped at −1.5 (σ ≈ 0.22, far from 1), so atanh of 4,000 actions must
     have mean μ and standard deviation σ in each dimension (standard errors 0.004, 0.003).
