@@ -41,7 +41,8 @@ import numpy as np
 from IPython.display import Image, display
 
 from teac_np.analysis.notebook import FIGDIR, SMALL, repo_root, savefig, setup_printing
-from teac_np.analysis.plotting import aligned, group_runs, plot_runs, read_progress
+from teac_np.analysis.plotting import plot_runs
+from teac_np.analysis.runs import aligned, group_runs, read_progress
 from teac_np.training.config import field_docs, make_config
 from teac_np.training.loop import Trainer
 

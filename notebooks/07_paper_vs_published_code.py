@@ -40,7 +40,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from teac_np.analysis.notebook import SMALL, savefig, setup_printing
-from teac_np.analysis.plotting import read_progress
+from teac_np.analysis.runs import read_progress
 from teac_np.checks import gradcheck
 from teac_np.core import distributions as dist
 from teac_np.core import losses

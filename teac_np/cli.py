@@ -66,6 +66,8 @@ def build_parser():
     plot = sub.add_parser("plot", help="learning curves (Figure 1 style) and diagnostics")
     plot.add_argument("runs", nargs="+", metavar="RUN_DIR")
     plot.add_argument("--out", required=True, metavar="FIG.png")
+    plot.add_argument("--by", nargs="+", metavar="FIELD", default=None,
+                      help="group runs by these swept values or config fields (e.g. tau)")
     plot.add_argument("--diagnostics-out", metavar="DIAG.png",
                       help="diagnostics figure (default: FIG_diagnostics.png)")
 
@@ -84,6 +86,11 @@ def build_parser():
                        help="Ray cluster address (default: a local Ray on this machine)")
     sweep.add_argument("--retry-failed", action="store_true",
                        help="start failed runs again (they are skipped otherwise)")
+
+    summ = sub.add_parser("summarize", help="the results table (Markdown) of runs or sweeps")
+    summ.add_argument("runs", nargs="+", metavar="DIR", help="run directories or sweeps")
+    summ.add_argument("--by", nargs="+", metavar="FIELD", default=None,
+                      help="group runs by these swept values or config fields")
 
     sub.add_parser("gradcheck", help="print the gradient-check report")
     return parser
@@ -139,8 +146,9 @@ def cmd_eval(args):
 
 def cmd_plot(args):
     from teac_np.analysis.plotting import plot_runs
+    from teac_np.analysis.runs import find_runs
 
-    curve, diag = plot_runs(args.runs, args.out, args.diagnostics_out)
+    curve, diag = plot_runs(find_runs(args.runs), args.out, args.diagnostics_out, args.by)
     print(f"wrote {curve} and {diag}")
     return 0
 
@@ -165,6 +173,13 @@ def cmd_sweep(args):
     return 0 if counts["finished"] == total else EXIT_STOPPED
 
 
+def cmd_summarize(args):
+    from teac_np.analysis.summarize import summarize
+
+    print(summarize(args.runs, args.by))
+    return 0
+
+
 def cmd_gradcheck(args):
     from teac_np.checks import gradcheck
 
@@ -179,7 +194,8 @@ def main(argv=None):
 
     args = build_parser().parse_args(argv)
     handler = {"train": cmd_train, "eval": cmd_eval, "plot": cmd_plot, "bench": cmd_bench,
-               "gradcheck": cmd_gradcheck, "sweep": cmd_sweep}[args.command]
+               "gradcheck": cmd_gradcheck, "sweep": cmd_sweep,
+               "summarize": cmd_summarize}[args.command]
     try:
         return handler(args)
     except (ValueError, EnvError, CheckpointError, TrainingError, SweepError, FileExistsError,

@@ -144,7 +144,7 @@ def test_unknown_variant_is_refused_by_the_parser(tmp_path, capsys):
     (["train", "--no-progress"], "train needs --out"),
     (["train", "--resume", "{tmp}/nothing", "--no-progress"], "no checkpoint at"),
     (["eval", "{tmp}/nothing/checkpoint.npz"], "no checkpoint at"),
-    (["plot", "{tmp}", "--out", "{tmp}/fig.png"], "has no progress.csv"),
+    (["plot", "{tmp}", "--out", "{tmp}/fig.png"], "holds no run (no progress.csv"),
 ])
 def test_missing_inputs_exit_2_naming_the_problem(tmp_path, capsys, argv, message):
     argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]

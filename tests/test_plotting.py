@@ -3,7 +3,7 @@ the ``teac-np plot`` test in test_cli.py)."""
 
 import json
 
-from teac_np.analysis.plotting import group_runs, run_labels
+from teac_np.analysis.runs import group_runs, run_labels
 from teac_np.training.config import make_config
 
 

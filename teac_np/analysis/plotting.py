@@ -1,77 +1,18 @@
 """Figures from run directories: learning curves (the paper's Figure 1 style) and diagnostics.
 
-Runs are grouped by variant and by any setting in which runs of one variant differ (read
-from each ``config.json``: plotted together, ``teac, dual_optimizer=sgd`` and ``teac,
-dual_optimizer=adam`` are two groups); a group's curve is the mean over its seeds with the
-min–max range shaded.
+Runs are grouped as :func:`teac_np.analysis.runs.group_runs` does (by chosen fields, by a
+sweep's swept values, or by variant and the settings in which runs of one variant differ);
+a group's curve is the mean over its seeds with the min–max range shaded. Runs on several
+environments get one panel each.
 """
 
 from __future__ import annotations
 
-import csv
-import json
 from pathlib import Path
 
 import numpy as np
 
-PER_RUN_FIELDS = ("seed", "total_steps", "blas_threads")  # differ between seeds, not setups
-
-
-def read_progress(run_dir):
-    """``progress.csv`` of a run as a dict of float arrays, one per column."""
-    path = Path(run_dir) / "progress.csv"
-    if not path.exists():
-        raise FileNotFoundError(f"{run_dir} has no progress.csv (no evaluation yet?)")
-    with open(path, newline="") as fh:
-        rows = list(csv.DictReader(fh))
-    if not rows:
-        raise ValueError(f"{path} has no rows")
-    return {key: np.array([float(r[key]) for r in rows]) for key in rows[0]}
-
-
-def read_config(run_dir):
-    path = Path(run_dir) / "config.json"
-    return json.loads(path.read_text())["config"] if path.exists() else {}
-
-
-def run_labels(configs):
-    """Each run's group: its variant, plus every setting in which runs of that variant differ
-    (seeds, step budgets and thread counts aside), e.g. ``teac, dual_optimizer=sgd`` and
-    ``teac, dual_optimizer=adam``; runs of one setup on several seeds share a label."""
-    by_variant = {}
-    for config in configs:
-        by_variant.setdefault(config.get("variant", "unknown"), []).append(config)
-    varying = {}
-    for variant, group in by_variant.items():
-        keys = set().union(*group) - {"variant", *PER_RUN_FIELDS}
-        varying[variant] = sorted(k for k in keys if len({json.dumps(c.get(k), sort_keys=True)
-                                                          for c in group}) > 1)
-    return [", ".join([variant := c.get("variant", "unknown"),
-                       *(f"{k}={c.get(k)}" for k in varying[variant])]) for c in configs]
-
-
-def group_runs(run_dirs):
-    """:func:`run_labels` -> list of (run_dir, progress, config), in the order given."""
-    loaded = [(run, read_progress(run), read_config(run)) for run in run_dirs]
-    groups = {}
-    for label, run in zip(run_labels([c for _, _, c in loaded]), loaded, strict=True):
-        groups.setdefault(label, []).append(run)
-    return groups
-
-
-def aligned(runs, column):
-    """Every evaluation step of any run, and the (runs, steps) matrix of ``column``.
-
-    A run that has no row at a step (it stopped early, e.g. on a NaN) has NaN there, so
-    statistics over seeds at that step use the runs that reached it.
-    """
-    steps = np.array(sorted(set().union(*(prog["step"].tolist() for _, prog, _ in runs))))
-    values = np.full((len(runs), len(steps)), np.nan)
-    index = {s: i for i, s in enumerate(steps.tolist())}
-    for r, (_, prog, _) in enumerate(runs):
-        for s, v in zip(prog["step"].tolist(), prog[column], strict=True):
-            values[r, index[s]] = v
-    return steps, values
+from teac_np.analysis.runs import aligned, group_runs
 
 
 def _band(ax, steps, values, label, color=None, scale="linear"):
@@ -91,29 +32,33 @@ def _band(ax, steps, values, label, color=None, scale="linear"):
     return line
 
 
-def plot_runs(run_dirs, out, diagnostics_out=None):
-    """Write the learning-curve figure to ``out`` and the diagnostics figure beside it."""
+def plot_runs(run_dirs, out, diagnostics_out=None, by=None):
+    """Write the learning-curve figure to ``out`` and the diagnostics figure beside it;
+    ``by`` names the fields that group the runs (:func:`teac_np.analysis.runs.group_runs`)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    groups = group_runs(run_dirs)
+    groups = group_runs(run_dirs, by)
     out = Path(out)
     diagnostics_out = Path(diagnostics_out or out.with_name(out.stem + "_diagnostics.png"))
-    env = next(iter(groups.values()))[0][2].get("env", "")
+    env = ", ".join(dict.fromkeys(runs[0][2].get("env", "") for runs in groups.values()))
 
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
-    for variant, runs in groups.items():
-        steps, values = aligned(runs, "eval_return_mean")
-        _band(ax, steps, values, variant)
-    ax.set_xlabel("environment steps")
-    ax.set_ylabel("average evaluation return")
-    ax.set_title(f"{env}: mean over seeds, min–max shaded")
-    ax.text(0.01, 0.99, "after a run stops early, the band covers the runs still going",
-            transform=ax.transAxes, va="top", fontsize=7, alpha=0.7)
-    ax.legend()
-    ax.grid(alpha=0.3)
+    envs = list(dict.fromkeys(runs[0][2].get("env", "") for runs in groups.values()))
+    fig, axes = plt.subplots(1, len(envs), figsize=(6.4 * len(envs), 4.2), squeeze=False)
+    for ax, env_id in zip(axes[0], envs, strict=True):
+        for label, runs in groups.items():
+            if runs[0][2].get("env", "") == env_id:
+                steps, values = aligned(runs, "eval_return_mean")
+                _band(ax, steps, values, label.removeprefix(f"{env_id}: "))
+        ax.set_xlabel("environment steps")
+        ax.set_ylabel("average evaluation return")
+        ax.set_title(f"{env_id}: mean over seeds, min–max shaded")
+        ax.text(0.01, 0.99, "after a run stops early, the band covers the runs still going",
+                transform=ax.transAxes, va="top", fontsize=7, alpha=0.7)
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(out, dpi=120)
     plt.close(fig)

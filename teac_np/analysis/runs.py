@@ -1,0 +1,141 @@
+"""Reading run directories: progress, config, the values a sweep gave them, and groups.
+
+A run directory holds ``progress.csv`` and ``config.json``; a sweep's run directories sit
+under its directory as ``key=value/…/seed=K`` (``teac_np.training.sweep_spec``), and those
+components are the run's *swept values*. Groups are the runs that share a setting and
+differ only in their seed; statistics are over a group's seeds.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+
+PER_RUN_FIELDS = ("seed", "total_steps", "blas_threads")  # differ between seeds, not setups
+
+
+def read_progress(run_dir):
+    """``progress.csv`` of a run as a dict of float arrays, one per column."""
+    path = Path(run_dir) / "progress.csv"
+    if not path.exists():
+        raise FileNotFoundError(f"{run_dir} has no progress.csv (no evaluation yet?)")
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows:
+        raise ValueError(f"{path} has no rows")
+    try:
+        return {key: np.array([float(r[key]) for r in rows]) for key in rows[0]}
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{path}: a row is incomplete or not numeric ({exc})") from None
+
+
+def read_config(run_dir):
+    """The ``config`` table of a run's ``config.json`` ({} when there is none)."""
+    path = Path(run_dir) / "config.json"
+    if not path.exists():
+        return {}
+    try:
+        config = json.loads(path.read_text())["config"]
+        if not isinstance(config, dict):
+            raise TypeError("config is not a table")
+    except (ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"{path}: not a run's config.json ({exc})") from None
+    return config
+
+
+def find_runs(paths):
+    """Run directories named by ``paths``: a run itself, or every run below a directory."""
+    runs = []
+    for path in map(Path, paths):
+        if (path / "progress.csv").exists():
+            runs.append(path)
+            continue
+        below = sorted(p.parent for p in path.rglob("progress.csv")) if path.is_dir() else []
+        if not below:
+            raise FileNotFoundError(f"{path} holds no run (no progress.csv in or below it)")
+        runs.extend(below)
+    return runs
+
+
+def swept_values(run_dir):
+    """``{key: value}`` from the run's ``key=value`` path components (a sweep's naming)."""
+    values = {}
+    for part in Path(run_dir).parts:
+        key, sep, value = part.partition("=")
+        if sep and key:
+            values[key] = value
+    return values
+
+
+def run_labels(configs):
+    """Each run's group: its variant, plus every setting in which runs of that variant differ
+    (seeds, step budgets and thread counts aside), e.g. ``teac, dual_optimizer=sgd`` and
+    ``teac, dual_optimizer=adam``; runs of one setup on several seeds share a label."""
+    by_variant = {}
+    for config in configs:
+        by_variant.setdefault(config.get("variant", "unknown"), []).append(config)
+    varying = {}
+    for variant, group in by_variant.items():
+        keys = set().union(*group) - {"variant", *PER_RUN_FIELDS}
+        varying[variant] = sorted(k for k in keys if len({json.dumps(c.get(k), sort_keys=True)
+                                                          for c in group}) > 1)
+    return [", ".join([variant := c.get("variant", "unknown"),
+                       *(f"{k}={c.get(k)}" for k in varying[variant])]) for c in configs]
+
+
+def _labels_by(loaded, by):
+    labels = []
+    for run, _, config in loaded:
+        swept = swept_values(run)
+        parts = []
+        for key in by:
+            if key not in swept and key not in config:
+                raise ValueError(f"--by {key}: run {run} has no swept value or config field "
+                                 f"{key!r}")
+            parts.append(f"{key}={swept.get(key, config.get(key))}")
+        labels.append(", ".join(parts))
+    return labels
+
+
+def group_runs(run_dirs, by=None):
+    """Runs grouped by the fields ``by`` (swept values or config fields), or by default by
+    their swept values other than the seed (sweep runs) or :func:`run_labels`.
+
+    Returns ``{label: [(run_dir, progress, config), …]}`` in the order runs were given.
+    """
+    loaded = [(run, read_progress(run), read_config(run)) for run in run_dirs]
+    if by:
+        labels = _labels_by(loaded, by)
+    elif all(set(swept_values(run)) - {"seed"} for run, _, _ in loaded):
+        labels = [", ".join(f"{k}={v}" for k, v in swept_values(run).items() if k != "seed")
+                  for run, _, _ in loaded]
+    else:
+        labels = run_labels([c for _, _, c in loaded])
+    envs = {config.get("env") for _, _, config in loaded}
+    if len(envs) > 1:
+        labels = [f"{c.get('env')}: {label}" for label, (_, _, c) in zip(labels, loaded,
+                                                                         strict=True)]
+    groups = {}
+    for label, run in zip(labels, loaded, strict=True):
+        groups.setdefault(label, []).append(run)
+    return groups
+
+
+def aligned(runs, column):
+    """Every evaluation step of any run, and the (runs, steps) matrix of ``column``.
+
+    A run that has no row at a step (it stopped early, e.g. on a NaN) has NaN there, so
+    statistics over seeds at that step use the runs that reached it.
+    """
+    steps = np.array(sorted(set().union(*(prog["step"].tolist() for _, prog, _ in runs))))
+    values = np.full((len(runs), len(steps)), np.nan)
+    index = {s: i for i, s in enumerate(steps.tolist())}
+    for r, (_, prog, _) in enumerate(runs):
+        if column not in prog:
+            continue
+        for s, v in zip(prog["step"].tolist(), prog[column], strict=True):
+            values[r, index[s]] = v
+    return steps, values

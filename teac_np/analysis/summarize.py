@@ -1,0 +1,88 @@
+"""``teac-np summarize``: the results table of a set of runs, one Markdown row per group.
+
+Columns: seeds; the evaluation return at the last evaluation at or before 50k and 100k
+steps (mean and min–max over seeds); the mean over seeds of each run's evaluations
+averaged over 80k–100k (a run counts only if it has every evaluation in that window);
+runs that stopped early; runs whose learned α or β left [1e-3, 1e3]; env-steps/s; the last
+step each run reached.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from teac_np.analysis.runs import aligned, find_runs, group_runs
+
+MARKS = (50_000, 100_000)
+WINDOW = (80_000, 100_000)
+DUAL_RANGE = (1e-3, 1e3)
+
+
+def describe(values, digits=0):
+    """'mean (min–max)' over the finite entries, with the count when some are missing."""
+    v = np.asarray(values, dtype=float)
+    finite = v[np.isfinite(v)]
+    if finite.size == 0:
+        return "—"
+    fmt = f"{{:.{digits}f}}"
+    text = f"{fmt.format(finite.mean())} ({fmt.format(finite.min())}–{fmt.format(finite.max())})"
+    return text if finite.size == v.size else f"{text} [{finite.size} of {v.size} seeds]"
+
+
+def window_means(steps, values, window=WINDOW):
+    """Per run, the mean of its evaluations in ``window`` (NaN if any is missing)."""
+    inside = (steps >= window[0]) & (steps <= window[1])
+    if not inside.any():
+        return np.full(len(values), np.nan)
+    block = values[:, inside]
+    return np.where(np.all(np.isfinite(block), axis=1), block.mean(axis=1), np.nan)
+
+
+def duals_left_range(runs, low=DUAL_RANGE[0], high=DUAL_RANGE[1]):
+    """How many runs had a *learned* dual (α or β) outside [low, high] at some evaluation."""
+    count = 0
+    for _, prog, config in runs:
+        for name, learned in (("alpha", "learn_alpha"), ("beta", "learn_beta")):
+            values = prog.get(name)
+            if config.get(learned, True) and values is not None and values.size:
+                finite = values[np.isfinite(values)]
+                if finite.size and (finite.min() < low or finite.max() > high):
+                    count += 1
+                    break
+    return count
+
+
+def row(label, runs, marks):
+    steps, values = aligned(runs, "eval_return_mean")
+    cells = [label, str(len(runs))]
+    for mark in marks:
+        where = np.flatnonzero(steps == mark) if mark is not None else []
+        cells.append(describe(values[:, where[0]]) if len(where) else "—")
+    cells.append(describe(window_means(steps, values)))
+    last = [int(prog["step"][-1]) for _, prog, _ in runs]
+    budgets = [int(config.get("total_steps", last_step)) for (_, _, config), last_step
+               in zip(runs, last, strict=True)]
+    cells.append(str(sum(s < b for s, b in zip(last, budgets, strict=True))))
+    cells.append(str(duals_left_range(runs)))
+    rates = [prog["step"][-1] / prog["wall_time"][-1] for _, prog, _ in runs
+             if prog["wall_time"][-1] > 0]
+    cells.append(describe(rates))
+    cells.append(", ".join(f"{s:,}" for s in last))
+    return "| " + " | ".join(cells) + " |"
+
+
+def summarize(paths, by=None):
+    """The table (a Markdown string) of the runs in or below ``paths``, grouped by ``by``."""
+    groups = group_runs(find_runs(paths), by)
+    all_steps, _ = aligned([m for members in groups.values() for m in members],
+                           "eval_return_mean")
+    marks = []
+    for mark in MARKS:
+        before = all_steps[all_steps <= mark]
+        marks.append(int(before.max()) if before.size else None)
+    head = ["group", "seeds", *(f"return at {m:,}" if m else "return at —" for m in marks),
+            "evaluations 80k–100k, mean over seeds", "stopped early",
+            "α or β left [1e-3, 1e3]", "env-steps/s", "last step reached"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    lines += [row(label, runs, marks) for label, runs in groups.items()]
+    return "\n".join(lines)

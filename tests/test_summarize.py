@@ -1,0 +1,101 @@
+"""``teac-np summarize`` and ``plot --by`` on run directories written by hand."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from teac_np import cli
+from teac_np.analysis.runs import find_runs, group_runs
+from teac_np.analysis.summarize import summarize
+from teac_np.training.loop import CSV_COLUMNS
+
+
+def write_run(run_dir, returns, variant="teac", tau=0.005, total=100_000, alpha=1.0,
+              every=4_000, sps=200.0):
+    """A run whose evaluation ``k`` (at step every·(k+1)) returned ``returns[k]``."""
+    run_dir.mkdir(parents=True)
+    config = {"variant": variant, "tau": tau, "seed": 0, "total_steps": total, "env": "Hopper-v5",
+              "learn_alpha": True, "learn_beta": True}
+    (run_dir / "config.json").write_text(json.dumps({"config": config}))
+    with open(run_dir / "progress.csv", "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=CSV_COLUMNS)
+        writer.writeheader()
+        for k, ret in enumerate(returns):
+            step = every * (k + 1)
+            row = dict.fromkeys(CSV_COLUMNS, 0.0)
+            row.update(step=step, wall_time=step / sps, eval_return_mean=ret, alpha=alpha,
+                       beta=0.5)
+            writer.writerow(row)
+
+
+def sweep_tree(root):
+    """Two τ values × two seeds, named as a sweep names its runs."""
+    steps = np.arange(1, 26) * 4_000  # 4k ... 100k
+    for tau in (0.005, 0.1):
+        for seed in (0, 1):
+            returns = steps / 100 + (1000 if tau == 0.1 else 0) + 10 * seed
+            write_run(root / f"tau={tau}" / f"seed={seed}", returns.tolist(), tau=tau)
+    write_run(root / "tau=0.5" / "seed=0", [50.0] * 11, tau=0.5, alpha=2e3)  # stopped at 44k
+
+
+def table_rows(text):
+    lines = text.strip().splitlines()
+    head = [c.strip() for c in lines[0].strip("|").split("|")]
+    return [dict(zip(head, (c.strip() for c in ln.strip("|").split("|")), strict=True))
+            for ln in lines[2:]]
+
+
+def test_summarize_groups_by_swept_value_and_reports_each_column(tmp_path):
+    sweep_tree(tmp_path)
+    rows = {r["group"]: r for r in table_rows(summarize([tmp_path], by=["tau"]))}
+    assert list(rows) == ["tau=0.005", "tau=0.1", "tau=0.5"]
+    small = rows["tau=0.005"]
+    assert small["seeds"] == "2"
+    assert small["return at 48,000"] == "485 (480–490)"  # 48k/100 + 10·seed
+    assert small["return at 100,000"] == "1005 (1000–1010)"
+    # evaluations at 80k, 84k, …, 100k: mean step 90k → 900, +10·seed
+    assert small["evaluations 80k–100k, mean over seeds"] == "905 (900–910)"
+    assert small["stopped early"] == "0" and small["env-steps/s"] == "200 (200–200)"
+    stopped = rows["tau=0.5"]
+    assert stopped["stopped early"] == "1" and stopped["return at 100,000"] == "—"
+    assert stopped["α or β left [1e-3, 1e3]"] == "1"
+    assert stopped["last step reached"] == "44,000"
+
+
+def test_summarize_cli_default_groups_are_the_swept_values_without_the_seed(tmp_path, capsys):
+    sweep_tree(tmp_path)
+    assert cli.main(["summarize", str(tmp_path)]) == 0
+    groups = [r["group"] for r in table_rows(capsys.readouterr().out)]
+    assert groups == ["tau=0.005", "tau=0.1", "tau=0.5"]
+
+
+def test_group_by_an_unknown_field_is_an_error_naming_it(tmp_path):
+    sweep_tree(tmp_path)
+    with pytest.raises(ValueError, match="--by gamma_x"):
+        group_runs(find_runs([tmp_path]), by=["gamma_x"])
+
+
+def test_find_runs_refuses_a_directory_without_runs(tmp_path):
+    with pytest.raises(FileNotFoundError, match="holds no run"):
+        find_runs([tmp_path])
+
+
+def test_plot_by_field_writes_both_figures(tmp_path, capsys):
+    sweep_tree(tmp_path / "sw")
+    out = tmp_path / "fig.png"
+    assert cli.main(["plot", str(tmp_path / "sw"), "--by", "tau", "--out", str(out)]) == 0
+    assert out.stat().st_size > 10_000
+    assert (tmp_path / "fig_diagnostics.png").exists()
+
+
+def test_readme_results_table_is_what_summarize_prints_from_the_committed_csvs():
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    readme = (root / "README.md").read_text()
+    for line in summarize([root / "results" / "hopper"]).splitlines():
+        assert line in readme, f"README.md lacks the summarize row: {line}"
