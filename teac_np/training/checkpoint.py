@@ -1,9 +1,26 @@
-"""Checkpoints as plain ``.npz`` archives: written atomically, read without pickle.
+"""Checkpoints as plain ``.npz`` archives: written atomically, read without trusting them.
 
-A checkpoint holds numeric arrays and JSON text only. Loading uses
-``numpy.load(..., allow_pickle=False)``, so an object array or a pickled payload is
-refused and nothing in the file is executed; every key and shape is then checked against
-what the run expects before anything is restored.
+A checkpoint holds numeric arrays and JSON text only, one uncompressed ``.npy`` member per
+array (what ``numpy.savez`` writes). Reading never unpickles and never decompresses, and
+it looks at every member's declared name, dtype and shape before reading a byte of its
+data, so a hostile file can neither run code nor make teac-np allocate more memory than
+its legitimate contents take:
+
+- the zip directory is read first: every member must be a stored (uncompressed) ``.npy``,
+  their declared sizes must add up to no more than the file's size, and, when the caller
+  says what it expects, every name must be expected (unknown members are refused unread);
+- each member's ``.npy`` header is parsed alone (numpy's header reader evaluates a literal,
+  bounded to 10,000 characters); an object, structured or unknown dtype is refused, and
+  the shape must be the expected one and must account exactly for the member's size;
+- only then is the data read, into an array of exactly that size, and the zip CRC checked.
+
+Why not ``safetensors``? It gives the same guarantees by construction (no code, no
+compression, offsets checked against the file size) and would be a fine format to write.
+But format-2 ``.npz`` checkpoints are being written by runs in progress and must stay
+resumable, so a safe ``.npz`` reader is needed whatever the format; once it exists, a
+second format adds a second parser, a compiled dependency and a migration, and removes no
+risk. The reader below keeps one format, with the uncompressed-member rule making the
+file's size an upper bound on what loading it can allocate.
 """
 
 from __future__ import annotations
@@ -14,15 +31,41 @@ import zipfile
 from pathlib import Path
 
 import numpy as np
+from numpy.lib import format as npy
 
 FORMAT = "teac-np-checkpoint-2"
 # Format 1 differs only in the order of the twin critics' flat parameters (both members' W_i,
 # then both b_i); ``TEACAgent.load_state`` rearranges it.
 FORMAT_1 = "teac-np-checkpoint-1"
+MAX_MEMBERS = 256
+MAX_META_CHARS = 1_000_000  # the metadata JSON (config, diagnostics)
+MAX_TEXT_CHARS = 100_000  # any other text member (a generator state's JSON)
 
 
 class CheckpointError(ValueError):
     """A checkpoint that cannot be used: corrupt, hostile, incomplete or for another run."""
+
+
+class Upto:
+    """A dimension of an expected shape that may have any length from 0 to ``n``."""
+
+    def __init__(self, n):
+        self.n = int(n)
+
+    def __repr__(self):
+        return f"<={self.n}"
+
+
+def _fits(shape, expected):
+    if len(shape) != len(expected):
+        return False
+    return all((0 <= g <= e.n) if isinstance(e, Upto) else (e is None or g == e)
+               for g, e in zip(shape, expected, strict=True))
+
+
+def _spec_shape(ref):
+    """An expected shape from a reference array, a shape tuple or ``(None, *rest)``."""
+    return ref if isinstance(ref, tuple) else np.shape(ref)
 
 
 def save(path, arrays, meta):
@@ -50,8 +93,80 @@ def save(path, arrays, meta):
         raise
 
 
-def load(path):
-    """Read a checkpoint: returns ``(arrays, meta)`` or raises :class:`CheckpointError`."""
+def _corrupt(path, why):
+    return CheckpointError(f"{path} is not a readable checkpoint (truncated or corrupt): {why}")
+
+
+def _directory(zf, path, size):
+    """The archive's members by array name, after the checks that need no data."""
+    infos = zf.infolist()
+    if len(infos) > MAX_MEMBERS:
+        raise _corrupt(path, f"{len(infos)} members (at most {MAX_MEMBERS})")
+    members, total = {}, 0
+    for info in infos:
+        name = info.filename
+        if not name.endswith(".npy") or info.is_dir() or info.flag_bits & 0x1:
+            raise _corrupt(path, f"member {name!r} is not a plain .npy array")
+        if info.compress_type != zipfile.ZIP_STORED or info.compress_size != info.file_size:
+            raise CheckpointError(f"{path}: member {name!r} is compressed; teac-np writes "
+                                  "uncompressed members, and a compressed one could expand "
+                                  "without bound, so it is not read")
+        if name[:-4] in members:
+            raise _corrupt(path, f"member {name!r} appears twice")
+        members[name[:-4]] = info
+        total += info.file_size
+    if total > size:
+        raise _corrupt(path, f"members declare {total} bytes in a {size}-byte file")
+    return members
+
+
+def _header(fh, path, key):
+    version = npy.read_magic(fh)
+    if version == (1, 0):
+        shape, fortran, dtype = npy.read_array_header_1_0(fh)
+    elif version == (2, 0):
+        shape, fortran, dtype = npy.read_array_header_2_0(fh)
+    else:
+        raise _corrupt(path, f"{key} has .npy version {version}")
+    if dtype.hasobject:
+        raise CheckpointError(f"{path} holds pickled or object data, which is never loaded "
+                              f"({key} has dtype {dtype})")
+    text = dtype.kind == "U" and shape == ()
+    if dtype.fields is not None or dtype.subdtype is not None or not (
+            (dtype.kind in "fiub" and dtype.itemsize <= 8) or text):
+        raise CheckpointError(f"{path}: {key} has unsupported dtype {dtype} {shape}")
+    return shape, fortran, dtype
+
+
+def _read_member(zf, info, path, key, expected=None, max_chars=MAX_TEXT_CHARS):
+    """One array, its header checked (dtype, ``expected`` shape, size) before its data."""
+    with zf.open(info) as fh:
+        shape, fortran, dtype = _header(fh, path, key)
+        if expected is not None and not _fits(shape, expected):
+            raise CheckpointError(f"{path}: {key} has shape {shape}, expected "
+                                  f"{tuple('N' if s is None else s for s in expected)} "
+                                  "(another environment's dimensions or network sizes?)")
+        if dtype.kind == "U" and dtype.itemsize > 4 * max_chars:
+            raise CheckpointError(f"{path}: {key} is text of {dtype.itemsize // 4} characters "
+                                  f"(at most {max_chars})")
+        nbytes = int(np.prod(shape, dtype=object)) * dtype.itemsize
+        if nbytes != info.file_size - fh.tell():
+            raise _corrupt(path, f"{key} declares {shape} {dtype} ({nbytes} bytes) but holds "
+                                 f"{info.file_size - fh.tell()}")
+        raw = np.empty(nbytes, dtype=np.uint8)
+        view, done = memoryview(raw), 0
+        while done < nbytes:
+            got = fh.readinto(view[done:done + (1 << 20)])
+            if not got:
+                raise _corrupt(path, f"{key} ends early")
+            done += got
+        if fh.read(1):  # also makes zipfile check the member's CRC
+            raise _corrupt(path, f"{key} has trailing data")
+    data = raw.view(dtype)
+    return data.reshape(shape[::-1]).T if fortran else data.reshape(shape)
+
+
+def _open(path):
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"no checkpoint at {path}")
@@ -62,26 +177,67 @@ def load(path):
     if magic != b"PK\x03\x04":
         raise CheckpointError(f"{path} is not an .npz archive (truncated or corrupt); nothing "
                               "in it was loaded")
-    try:
-        with np.load(path, allow_pickle=False) as archive:
-            arrays = {key: archive[key] for key in archive.files}
-    except ValueError as exc:  # numpy refuses object arrays / pickles without allow_pickle
-        if "pickle" not in str(exc).lower() and "object" not in str(exc).lower():
-            raise CheckpointError(f"{path} is not a readable checkpoint (truncated or corrupt): "
-                                  f"{exc}") from exc
-        raise CheckpointError(f"{path} holds pickled or object data, which is never loaded: "
-                              f"{exc}") from exc
-    except (OSError, zipfile.BadZipFile, EOFError) as exc:
-        raise CheckpointError(f"{path} is not a readable checkpoint (truncated or corrupt): "
-                              f"{exc}") from exc
-    if "__meta__" not in arrays:
+    return path
+
+
+def _guarded(fn):
+    """Run ``fn(path, zipfile)``, turning a broken archive into a CheckpointError."""
+    def wrapper(path, *args, **kwargs):
+        path = _open(path)
+        try:
+            with zipfile.ZipFile(path) as zf:
+                return fn(path, zf, *args, **kwargs)
+        except (OSError, zipfile.BadZipFile, EOFError, ValueError, OverflowError) as exc:
+            if isinstance(exc, CheckpointError):
+                raise
+            raise _corrupt(path, f"{type(exc).__name__}: {exc}") from exc
+    wrapper.__doc__ = fn.__doc__
+    return wrapper
+
+
+def _meta(path, zf, members):
+    if "__meta__" not in members:
         raise CheckpointError(f"{path} has no metadata; it is not a teac-np checkpoint")
+    text = _read_member(zf, members["__meta__"], path, "__meta__", (), MAX_META_CHARS)
+    if text.dtype.kind != "U":
+        raise CheckpointError(f"{path} has unreadable metadata (not text)")
     try:
-        meta = json.loads(str(arrays.pop("__meta__")))
+        meta = json.loads(str(text))
     except json.JSONDecodeError as exc:
         raise CheckpointError(f"{path} has unreadable metadata: {exc}") from exc
     if not isinstance(meta, dict) or meta.get("format") not in (FORMAT, FORMAT_1):
         raise CheckpointError(f"{path} is not a {FORMAT} (or {FORMAT_1}) file")
+    return meta
+
+
+@_guarded
+def read_meta(path, zf):
+    """A checkpoint's metadata alone (no array is read): to validate before :func:`load`."""
+    return _meta(path, zf, _directory(zf, path, os.path.getsize(path)))
+
+
+@_guarded
+def load(path, zf, expected=None, skip=()):
+    """Read a checkpoint: returns ``(arrays, meta)`` or raises :class:`CheckpointError`.
+
+    ``expected`` maps each allowed name to its reference array or shape (a dimension may be
+    ``Upto(n)``); a member it does not name is refused before anything is read, unless its
+    name starts with a prefix in ``skip`` (then it is left unread). Without ``expected``
+    every member is read, each still checked against its own declared size.
+    """
+    members = _directory(zf, path, os.path.getsize(path))
+    meta = _meta(path, zf, members)
+    names = [k for k in members if k != "__meta__"]
+    if expected is not None:
+        names = [k for k in names if not k.startswith(tuple(skip)) or k in expected]
+        unknown = sorted(k for k in names if k not in expected)
+        if unknown:
+            raise CheckpointError(f"{path} has unexpected members {', '.join(unknown)}; "
+                                  "nothing was loaded")
+    arrays = {}
+    for key in names:
+        shape = None if expected is None else _spec_shape(expected[key])
+        arrays[key] = _read_member(zf, members[key], path, key, shape)
     return arrays, meta
 
 
@@ -89,20 +245,22 @@ def check_against(arrays, expected, path="checkpoint"):
     """Check that every expected key is present with the expected shape and a numeric dtype.
 
     ``expected`` maps key -> reference array (the live object's state). Arrays whose first
-    axis may differ (the replay buffer's filled part) are given as ``(None, *rest)`` tuples.
+    axis may differ (the replay buffer's filled part) are given as ``(None, *rest)`` or
+    ``(Upto(n), *rest)`` tuples.
     """
     missing = [k for k in expected if k not in arrays]
     if missing:
         raise CheckpointError(f"{path} is missing {', '.join(sorted(missing))}")
     for key, ref in expected.items():
-        got = arrays[key]
-        shape = ref if isinstance(ref, tuple) else np.shape(ref)
-        if len(got.shape) != len(shape) or any(
-                s is not None and g != s for g, s in zip(got.shape, shape, strict=True)):
+        got, shape = arrays[key], _spec_shape(ref)
+        if not _fits(got.shape, shape):
             raise CheckpointError(f"{path}: {key} has shape {got.shape}, expected "
                                   f"{tuple('N' if s is None else s for s in shape)} (another "
                                   "environment's dimensions or network sizes?)")
         if got.dtype.kind not in "fiub" and not (got.dtype.kind == "U" and got.ndim == 0):
             raise CheckpointError(f"{path}: {key} has unsupported dtype {got.dtype}")
+        if not isinstance(ref, tuple) and got.dtype.kind != np.asarray(ref).dtype.kind:
+            raise CheckpointError(f"{path}: {key} has dtype {got.dtype}, expected "
+                                  f"{np.asarray(ref).dtype}")
         if got.dtype.kind == "f" and not np.all(np.isfinite(got)):
             raise CheckpointError(f"{path}: {key} contains NaN or inf")
