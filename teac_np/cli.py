@@ -40,6 +40,16 @@ def _add_config_flags(parser):
             parser.add_argument(*names, dest=f.name, type=kind, default=None, help=help_text)
 
 
+def _at_least_one(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid int value: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
 def build_parser():
     parser = argparse.ArgumentParser(prog="teac-np", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -54,7 +64,9 @@ def build_parser():
 
     ev = sub.add_parser("eval", help="evaluate a checkpoint with the deterministic policy")
     ev.add_argument("checkpoint")
-    ev.add_argument("--episodes", type=int, default=10)
+    ev.add_argument("--episodes", type=_at_least_one, default=10)
+    ev.add_argument("--env", help="environment id, only to confirm one naming a module "
+                    "(module:Env-v0); it must match the recorded id")
     ev.add_argument("--seed", type=int, default=12345, help="seed of the evaluation environment")
     ev.add_argument("--video", metavar="PATH", help="record the first episode (.mp4 or .gif)")
 
@@ -84,11 +96,14 @@ def cmd_train(args):
 
     if args.resume:
         given = [f.name for f in dataclasses.fields(TEACConfig) if f.name not in ("variant",
-                 "total_steps") and getattr(args, f.name, None) is not None]
+                 "total_steps", "env") and getattr(args, f.name, None) is not None]
         if given or args.variant:
             raise ValueError("--resume continues a run with its saved config; only --steps "
                              f"may change (got {', '.join(given or ['--variant'])})")
-        trainer = training.resume(args.resume, args.total_steps)
+        if args.out:
+            raise ValueError(f"--resume continues the run in its own directory "
+                             f"({args.resume}); --out {args.out} cannot be given with it")
+        trainer = training.resume(args.resume, args.total_steps, args.env)
     else:
         if not args.out:
             raise ValueError("train needs --out RUN_DIR (or --resume RUN_DIR)")
@@ -107,7 +122,7 @@ def cmd_eval(args):
     from teac_np.training.evaluate import evaluate_checkpoint
 
     mean, std, returns, note = evaluate_checkpoint(args.checkpoint, args.episodes, args.seed,
-                                                   args.video)
+                                                   args.video, args.env)
     print(f"return over {len(returns)} episodes: mean {mean:.1f}, std {std:.1f}")
     if note:
         print(note)
@@ -144,10 +159,20 @@ def main(argv=None):
                "gradcheck": cmd_gradcheck}[args.command]
     try:
         return handler(args)
-    except (ValueError, EnvError, CheckpointError, TrainingError, FileExistsError,
-            FileNotFoundError) as exc:
-        print(f"teac-np {args.command}: error: {exc}", file=sys.stderr)
+    except (ValueError, EnvError, CheckpointError, TrainingError, OSError) as exc:
+        print(f"teac-np {args.command}: error: {_one_line(exc)}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # before the training loop's own Ctrl-C handler is installed
+        print(f"teac-np {args.command}: error: interrupted (Ctrl-C) before anything was "
+              "saved", file=sys.stderr)
+        return 130
+
+
+def _one_line(exc):
+    """An input error's message on one line; an OSError's names its file."""
+    if isinstance(exc, OSError) and exc.strerror and exc.filename is not None:
+        return f"{exc.filename}: {exc.strerror}"
+    return " ".join(str(exc).split())
 
 
 if __name__ == "__main__":

@@ -144,7 +144,8 @@ def test_another_environments_checkpoint_is_refused_naming_the_shape(tmp_path, p
     path = tmp_path / "franken" / "checkpoint.npz"
     path.parent.mkdir()
     checkpoint.save(path, arrays, {"config": tiny_config().to_dict(), "obs_dim": 11,
-                                   "act_dim": 3})
+                                   "act_dim": 3, "env": "Hopper-v5"})
+    (path.parent / "config.json").write_text(json.dumps({"config": tiny_config().to_dict()}))
     with pytest.raises(CheckpointError, match="shape"):
         train.resume(path.parent)
     with pytest.raises(CheckpointError, match="shape"):

@@ -117,17 +117,20 @@ def _directory(zf, path, size):
         total += info.file_size
     if total > size:
         raise _corrupt(path, f"members declare {total} bytes in a {size}-byte file")
-    return members
+    return {key: (info, *_header(zf, info, path, key)) for key, info in members.items()}
 
 
-def _header(fh, path, key):
-    version = npy.read_magic(fh)
-    if version == (1, 0):
-        shape, fortran, dtype = npy.read_array_header_1_0(fh)
-    elif version == (2, 0):
-        shape, fortran, dtype = npy.read_array_header_2_0(fh)
-    else:
-        raise _corrupt(path, f"{key} has .npy version {version}")
+def _header(zf, info, path, key):
+    """A member's ``(shape, fortran_order, dtype, data_offset)``, its data left unread."""
+    with zf.open(info) as fh:
+        version = npy.read_magic(fh)
+        if version == (1, 0):
+            shape, fortran, dtype = npy.read_array_header_1_0(fh)
+        elif version == (2, 0):
+            shape, fortran, dtype = npy.read_array_header_2_0(fh)
+        else:
+            raise _corrupt(path, f"{key} has .npy version {version}")
+        offset = fh.tell()
     if dtype.hasobject:
         raise CheckpointError(f"{path} holds pickled or object data, which is never loaded "
                               f"({key} has dtype {dtype})")
@@ -135,13 +138,18 @@ def _header(fh, path, key):
     if dtype.fields is not None or dtype.subdtype is not None or not (
             (dtype.kind in "fiub" and dtype.itemsize <= 8) or text):
         raise CheckpointError(f"{path}: {key} has unsupported dtype {dtype} {shape}")
-    return shape, fortran, dtype
+    nbytes = int(np.prod(shape, dtype=object)) * dtype.itemsize
+    if nbytes != info.file_size - offset:
+        raise _corrupt(path, f"{key} declares {shape} {dtype} ({nbytes} bytes) but holds "
+                             f"{info.file_size - offset}")
+    return shape, fortran, dtype, offset
 
 
-def _read_member(zf, info, path, key, expected=None, max_chars=MAX_TEXT_CHARS):
+def _read_member(zf, member, path, key, expected=None, max_chars=MAX_TEXT_CHARS):
     """One array, its header checked (dtype, ``expected`` shape, size) before its data."""
+    info, shape, fortran, dtype, offset = member
     with zf.open(info) as fh:
-        shape, fortran, dtype = _header(fh, path, key)
+        fh.read(offset)
         if expected is not None and not _fits(shape, expected):
             raise CheckpointError(f"{path}: {key} has shape {shape}, expected "
                                   f"{tuple('N' if s is None else s for s in expected)} "
@@ -149,10 +157,7 @@ def _read_member(zf, info, path, key, expected=None, max_chars=MAX_TEXT_CHARS):
         if dtype.kind == "U" and dtype.itemsize > 4 * max_chars:
             raise CheckpointError(f"{path}: {key} is text of {dtype.itemsize // 4} characters "
                                   f"(at most {max_chars})")
-        nbytes = int(np.prod(shape, dtype=object)) * dtype.itemsize
-        if nbytes != info.file_size - fh.tell():
-            raise _corrupt(path, f"{key} declares {shape} {dtype} ({nbytes} bytes) but holds "
-                                 f"{info.file_size - fh.tell()}")
+        nbytes = info.file_size - offset
         raw = np.empty(nbytes, dtype=np.uint8)
         view, done = memoryview(raw), 0
         while done < nbytes:

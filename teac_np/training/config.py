@@ -11,6 +11,8 @@ import ast
 import dataclasses
 import inspect
 import math
+import os
+import typing
 from dataclasses import dataclass
 
 VARIANTS = ("teac", "sac", "trust-region", "published-code")
@@ -145,8 +147,8 @@ def make_config(variant="teac", **overrides):
     unknown = set(values) - names
     if unknown:
         raise ValueError(f"unknown config fields: {', '.join(sorted(unknown))}")
-    if "hidden" in values:
-        values["hidden"] = tuple(int(h) for h in values["hidden"])
+    if isinstance(values.get("hidden"), list | tuple):
+        values["hidden"] = tuple(values["hidden"])
     config = TEACConfig(**values)
     validate(config)
     return config
@@ -166,8 +168,69 @@ def _positive(config, *names):
             raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
 
 
+# Upper bounds on the values that size an allocation or a loop, far above any sensible run:
+# a config read from a file is checked against them before anything is allocated.
+LIMITS = {"buffer_size": 10_000_000, "batch_size": 100_000, "eval_episodes": 100_000,
+          "blas_threads": 256, "old_policy_refresh": 10**9, "total_steps": 10**12,
+          "update_every": 10**7, "eval_every": 10**12}
+MAX_WIDTH, MAX_LAYERS = 8192, 16
+
+
+def _check_types(config):
+    hints = typing.get_type_hints(TEACConfig)
+    for f in dataclasses.fields(config):
+        value, kinds = getattr(config, f.name), typing.get_args(hints[f.name]) or (hints[f.name],)
+        if f.name == "hidden":
+            ok = isinstance(value, tuple) and all(type(h) is int for h in value)
+        elif value is None:
+            ok = type(None) in kinds
+        elif isinstance(value, bool):
+            ok = bool in kinds
+        else:
+            ok = (isinstance(value, int) and int in kinds) or (
+                isinstance(value, int | float) and float in kinds) or (
+                isinstance(value, str) and str in kinds)
+        if not ok:
+            raise ValueError(f"{f.name} must be of type {hints[f.name]}, got {value!r}")
+
+
+def _check_bounds(config):
+    for name, bound in LIMITS.items():
+        if getattr(config, name) > bound:
+            raise ValueError(f"{name} must be at most {bound:,}, got {getattr(config, name)!r}")
+    if len(config.hidden) > MAX_LAYERS or any(h > MAX_WIDTH for h in config.hidden):
+        raise ValueError(f"hidden must be at most {MAX_LAYERS} layers of at most {MAX_WIDTH} "
+                         f"units, got {config.hidden}")
+    if round(config.update_every * config.updates_per_step) < 1:
+        raise ValueError(f"updates_per_step ({config.updates_per_step}) times update_every "
+                         f"({config.update_every}) must round to at least one update per block")
+
+
+def check_memory(config, obs_dim, act_dim, available=None, buffer=True):
+    """Refuse a config whose buffer and networks would not fit in this machine's memory.
+
+    An estimate made before anything is allocated: the buffer's five arrays, and about ten
+    copies of each network's parameters (live, old or target, Adam's m and v, gradients).
+    """
+    item = 8 if config.dtype == "float64" else 4
+    buffer = buffer * config.buffer_size * (2 * obs_dim + act_dim + 2) * item
+    widths = list(config.hidden)
+    actor = sum(a * b + b for a, b in zip([obs_dim, *widths], [*widths, 2 * act_dim],
+                                          strict=True))
+    critic = 2 * sum(a * b + b for a, b in zip([obs_dim + act_dim, *widths], [*widths, 1],
+                                               strict=True))
+    need = buffer + 10 * (actor + critic) * item
+    if available is None:
+        available = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    if need > available:
+        raise ValueError(f"buffer_size={config.buffer_size:,} and hidden={list(config.hidden)} "
+                         f"need about {need / 2**30:.1f} GiB, more than this machine's "
+                         f"{available / 2**30:.1f} GiB")
+
+
 def validate(config):
     """Reject impossible hyperparameters with a message that names the field."""
+    _check_types(config)
     _positive(config, "tau", "lr_actor", "lr_critic", "lr_alpha", "lr_beta", "batch_size",
               "buffer_size", "total_steps", "update_every", "eval_every", "eval_episodes",
               "updates_per_step", "old_policy_refresh", "blas_threads")
@@ -206,6 +269,7 @@ def validate(config):
                          "smaller than the batch")
     if config.start_steps < 0 or config.update_after < 0:
         raise ValueError("start_steps and update_after must be >= 0")
+    _check_bounds(config)
     return config
 
 

@@ -16,6 +16,31 @@ class EnvError(ValueError):
     """An environment id that cannot be used for TEAC (unknown, or not a Box action space)."""
 
 
+def trusted_env_id(recorded, typed=None, source="the checkpoint"):
+    """The environment id to make for a run whose id was read from a file (``source``).
+
+    Nothing read from a file may cause an import: a recorded id must be a registered
+    Gymnasium id, looked up in ``gymnasium.envs.registry`` (a dict; nothing is imported),
+    and may not be of the form ``module:Env-v0``. Such an id is used only when the user
+    types it (``typed``, from ``--env``), and then it must equal the recorded one.
+    """
+    if typed is not None:
+        if typed != recorded:
+            raise EnvError(f"--env {typed!r} does not match the environment {recorded!r} "
+                           f"recorded in {source}")
+        return typed
+    if not isinstance(recorded, str):
+        raise EnvError(f"{source} records an environment id that is not text: {recorded!r}")
+    if ":" in recorded:
+        raise EnvError(f"{source} records environment {recorded!r}, which would import the "
+                       f"module {recorded.split(':')[0]!r}; an id naming a module is only "
+                       f"used when typed: pass --env {recorded} if you trust it")
+    if recorded not in gym.envs.registry:
+        raise EnvError(f"{source} records environment {recorded!r}, which is not a "
+                       "registered Gymnasium id")
+    return recorded
+
+
 def make_env(env_id, max_episode_steps=None, render_mode=None):
     """``gymnasium.make`` with clear errors; ids of the form ``module:EnvName-v0`` work too."""
     kwargs = {} if render_mode is None else {"render_mode": render_mode}
@@ -80,10 +105,18 @@ def rng_state_json(gen):
 
 
 def set_rng_state_json(gen, text):
-    state = json.loads(str(text))
-    if state.get("bit_generator") != type(gen.bit_generator).__name__:
-        raise ValueError(f"generator state is for {state.get('bit_generator')!r}")
-    gen.bit_generator.state = state
+    """Inverse of :func:`rng_state_json`; any malformed state is a ValueError."""
+    try:
+        state = json.loads(str(text))
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"generator state is not JSON: {exc}") from exc
+    found = state.get("bit_generator") if isinstance(state, dict) else state
+    if found != type(gen.bit_generator).__name__:
+        raise ValueError(f"generator state is for {found!r}")
+    try:
+        gen.bit_generator.state = state
+    except (TypeError, KeyError, ValueError, OverflowError) as exc:
+        raise ValueError(f"generator state is malformed: {type(exc).__name__}: {exc}") from exc
 
 
 def env_state(env):

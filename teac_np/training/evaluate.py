@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import os
 from pathlib import Path
 
@@ -9,26 +10,65 @@ import numpy as np
 
 from teac_np.core.agent import TEACAgent
 from teac_np.training import checkpoint
-from teac_np.training.config import from_dict
-from teac_np.training.envs import ActionScaler, make_env
+from teac_np.training.config import check_memory, from_dict
+from teac_np.training.envs import ActionScaler, EnvError, make_env, trusted_env_id
+
+# Checkpoint members an evaluation does not need: allowed in the file, never read.
+NOT_THE_AGENT = ("buffer.", "loop.", "rng.", "env.")
+VIDEO_FORMATS = {".gif": "imageio", ".mp4": "imageio_ffmpeg"}
 
 
-def load_agent(path):
-    """The agent stored in a checkpoint, with its config; shapes are checked first."""
-    arrays, meta = checkpoint.load(path)
+class VideoError(ValueError):
+    """A video that cannot be recorded: bad path, unknown format, missing writer or GL."""
+
+
+def _dims(meta, path):
+    dims = meta.get("obs_dim"), meta.get("act_dim")
+    if not all(type(d) is int and 0 < d <= 100_000 for d in dims):
+        raise checkpoint.CheckpointError(f"{path} has invalid metadata: obs_dim, act_dim = "
+                                         f"{dims!r}")
+    return dims
+
+
+def load_agent(path, env=None):
+    """The agent stored in a checkpoint, with its config; shapes are checked first.
+
+    ``env`` is an environment id the user typed (``--env``); see ``trusted_env_id``.
+    """
+    meta = checkpoint.read_meta(path)
     try:
         config = from_dict(meta["config"])
-        obs_dim, act_dim = int(meta["obs_dim"]), int(meta["act_dim"])
     except (KeyError, TypeError, ValueError) as exc:
         raise checkpoint.CheckpointError(f"{path} has invalid metadata: {exc}") from exc
+    trusted_env_id(config.env, env, str(path))
+    obs_dim, act_dim = _dims(meta, path)
+    check_memory(config, obs_dim, act_dim, buffer=False)
     agent = TEACAgent(obs_dim, act_dim, config, np.random.default_rng(0))
+    arrays, _ = checkpoint.load(path, agent.state(), skip=NOT_THE_AGENT)
     checkpoint.check_against(arrays, agent.state(), str(path))
     agent.load_state(arrays, meta["format"])
     return agent, config
 
 
+def check_video_path(video):
+    """Refuse, before anything runs, a video path that cannot be written."""
+    path = Path(video)
+    writer = VIDEO_FORMATS.get(path.suffix.lower())
+    if writer is None:
+        raise VideoError(f"--video {path}: unknown format {path.suffix!r}; use .gif or .mp4")
+    if path.is_dir():
+        raise VideoError(f"--video {path} is a directory")
+    parent = path.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise VideoError(f"--video {path}: directory {parent} does not exist or is not "
+                         "writable")
+    if importlib.util.find_spec(writer) is None:
+        raise VideoError(f"--video {path}: {writer} is not installed (a .gif needs imageio; "
+                         ".mp4 needs pip install -e '.[video]')")
+
+
 def _render_env(env_id, max_steps):
-    """An rgb_array environment, or ``(None, reason)`` when MuJoCo cannot render offscreen."""
+    """An rgb_array environment; a VideoError when MuJoCo cannot render offscreen."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     try:
         env = make_env(env_id, max_steps, render_mode="rgb_array")
@@ -36,24 +76,30 @@ def _render_env(env_id, max_steps):
         frame = env.render()
         if frame is None:
             raise RuntimeError("render() returned nothing")
-        return env, None
+        return env
+    except EnvError:
+        raise
     except Exception as exc:  # any GL/driver failure: say so, do not crash the evaluation
-        return None, (f"cannot record video: MuJoCo could not render offscreen "
-                      f"(MUJOCO_GL={os.environ.get('MUJOCO_GL')}): {type(exc).__name__}: {exc}. "
-                      "Install an offscreen GL (e.g. libegl1 or libosmesa6) and set MUJOCO_GL "
-                      "to egl or osmesa.")
+        raise VideoError(f"cannot record video: MuJoCo could not render offscreen "
+                         f"(MUJOCO_GL={os.environ.get('MUJOCO_GL')}): {type(exc).__name__}: "
+                         f"{exc}. Install an offscreen GL (e.g. libegl1 or libosmesa6) and set "
+                         "MUJOCO_GL to egl or osmesa.") from exc
 
 
-def evaluate_checkpoint(path, episodes=10, seed=12345, video=None):
+def evaluate_checkpoint(path, episodes=10, seed=12345, video=None, env_id=None):
     """Returns ``(mean, std, returns, note)``; ``note`` says what happened to the video."""
-    agent, config = load_agent(path)
-    note = None
-    env = None
+    if type(episodes) is not int or episodes < 1:
+        raise ValueError(f"--episodes must be at least 1, got {episodes!r}")
     if video:
-        env, note = _render_env(config.env, config.max_episode_steps)
-    record = env is not None
-    if env is None:
-        env = make_env(config.env, config.max_episode_steps)
+        check_video_path(video)
+    agent, config = load_agent(path, env_id)
+    env = (_render_env if video else make_env)(config.env, config.max_episode_steps)
+    env_dims = (env.observation_space.shape[0], env.action_space.shape[0])
+    if env_dims != (agent.obs_dim, agent.act_dim):
+        env.close()
+        raise checkpoint.CheckpointError(
+            f"{path} holds an agent for observation/action dimensions "
+            f"{(agent.obs_dim, agent.act_dim)}, but {config.env} has {env_dims}")
     scale = ActionScaler(env.action_space)
     returns, frames = [], []
     obs, _ = env.reset(seed=seed)
@@ -62,23 +108,20 @@ def evaluate_checkpoint(path, episodes=10, seed=12345, video=None):
             obs, _ = env.reset()
         done, total = False, 0.0
         while not done:
-            if record and episode == 0:
+            if video and episode == 0:
                 frames.append(env.render())
             obs, r, terminated, truncated, _ = env.step(scale(agent.act(obs, deterministic=True)))
             total += float(r)
             done = terminated or truncated
         returns.append(total)
     env.close()
-    if record:
-        note = _write_video(video, frames)
+    note = _write_video(video, frames) if video else None
     return float(np.mean(returns)), float(np.std(returns)), returns, note
 
 
 def _write_video(path, frames):
-    try:
-        import imageio.v2 as imageio
-    except ImportError:
-        return "cannot record video: imageio is not installed (pip install imageio)"
+    import imageio.v2 as imageio
+
     path = Path(path)
     try:
         if path.suffix.lower() == ".gif":
@@ -86,6 +129,5 @@ def _write_video(path, frames):
         else:
             imageio.mimsave(path, frames, fps=50)
     except Exception as exc:
-        return (f"cannot write {path}: {type(exc).__name__}: {exc} (a .gif path needs no "
-                "ffmpeg; .mp4 needs pip install -e '.[video]')")
+        raise VideoError(f"cannot write {path}: {type(exc).__name__}: {exc}") from exc
     return f"wrote {len(frames)} frames to {path}"

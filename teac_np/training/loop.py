@@ -20,14 +20,16 @@ import numpy as np
 
 from teac_np import __version__
 from teac_np.core.agent import TEACAgent
-from teac_np.training import checkpoint
-from teac_np.training.config import from_dict
+from teac_np.training import checkpoint, rundir
+from teac_np.training.checkpoint import Upto
+from teac_np.training.config import check_memory
 from teac_np.training.envs import (
     ActionScaler,
     env_state,
     make_env,
     restore_env_state,
     rng_state_json,
+    trusted_env_id,
 )
 from teac_np.training.envs import set_rng_state_json as set_rng
 from teac_np.training.replay import ReplayBuffer
@@ -40,7 +42,8 @@ DIAG_KEYS = ("critic_loss", "actor_loss", "alpha", "beta", "kl_estimate", "kl_ex
 
 
 class TrainingError(RuntimeError):
-    """Training cannot go on (a NaN or inf); the last good checkpoint is kept."""
+    """Training cannot go on (a NaN or inf); the message says which checkpoint, if any, is
+    kept."""
 
 
 class Trainer:
@@ -52,6 +55,7 @@ class Trainer:
         self.eval_env = make_env(config.env, config.max_episode_steps)
         obs_dim = self.env.observation_space.shape[0]
         act_dim = self.env.action_space.shape[0]
+        check_memory(config, obs_dim, act_dim)
         self.scale = ActionScaler(self.env.action_space)
         seeds = np.random.SeedSequence(config.seed).spawn(5)
         init_rng, self.batch_rng, self.action_rng = (np.random.default_rng(s) for s in seeds[:3])
@@ -65,14 +69,19 @@ class Trainer:
         self.recent = deque(maxlen=10)
         self.last_info, self.last_eval = {}, float("nan")
         self.elapsed, self._stop = 0.0, False
+        self.saved_step, self._lock = None, None
 
     # --- the loop --------------------------------------------------------------------------
 
     def run(self, progress=True):
-        """Train until ``config.total_steps``; saves on a clean stop and on Ctrl-C."""
+        """Train until ``config.total_steps``; saves on a clean stop and on Ctrl-C.
+
+        The run directory is locked (:class:`rundir.RunLock`) until this returns.
+        """
         from threadpoolctl import threadpool_limits
 
-        with threadpool_limits(limits=self.config.blas_threads, user_api="blas"):
+        lock, self._lock = self._lock or rundir.RunLock(self.out), None
+        with lock, threadpool_limits(limits=self.config.blas_threads, user_api="blas"):
             return self._run(progress)
 
     def _run(self, progress):
@@ -135,8 +144,7 @@ class Trainer:
                 value = info[key]
                 if not np.isfinite(value):
                     raise TrainingError(f"{key} became {value} at step {self.t} (update "
-                                        f"{self.agent.n_updates}); the last good checkpoint "
-                                        f"in {self.out} is kept")
+                                        f"{self.agent.n_updates}); {self._kept()}")
                 sums[key] += value
         self._check_parameters()
         self.last_info = {k: v / n_updates for k, v in sums.items()}
@@ -146,8 +154,14 @@ class Trainer:
         for name in ("actor", "critic", "critic_target", "old_actor"):
             if not np.isfinite(getattr(self.agent, name).flat.sum()):
                 raise TrainingError(f"{name} parameters hold NaN or inf at step {self.t} "
-                                    f"(update {self.agent.n_updates}); the last good checkpoint "
-                                    f"in {self.out} is kept")
+                                    f"(update {self.agent.n_updates}); {self._kept()}")
+
+    def _kept(self):
+        path = self.out / "checkpoint.npz"
+        if self.saved_step is None:
+            return (f"no checkpoint was written ({path} does not exist; the first is saved "
+                    f"at step {self.config.eval_every})")
+        return f"the checkpoint of step {self.saved_step} in {path} is kept"
 
     def evaluate(self, episodes=None):
         """Mean and std of the return of the deterministic policy tanh(μ) on the eval env."""
@@ -215,31 +229,46 @@ class Trainer:
                 "act_dim": self.agent.act_dim, "last_info": self.last_info,
                 "exact_episode": "env.sim_state" in arrays}
         checkpoint.save(self.out / "checkpoint.npz", arrays, meta)
+        self.saved_step = self.t
+
+    def expected_state(self):
+        """What a checkpoint of this run must hold: name -> reference array or shape."""
+        expected = self._state()
+        for key in [k for k in expected if k.startswith("buffer.") and k != "buffer.ptr"]:
+            expected[key] = (Upto(self.buffer.capacity), *expected[key].shape[1:])
+        expected["loop.recent"] = (Upto(self.recent.maxlen),)
+        return expected
 
     def load(self, arrays, path="checkpoint", fmt=checkpoint.FORMAT):
         """Restore from a checkpoint's arrays (checked first) of format ``fmt``."""
-        expected = self._state()
-        for key in [k for k in expected if k.startswith("buffer.") and k != "buffer.ptr"]:
-            expected[key] = (None, *expected[key].shape[1:])
-        expected["loop.recent"] = (None,)
+        expected = self.expected_state()
         checkpoint.check_against(arrays, expected, path)
+        rundir.check_counters(arrays, self.buffer.capacity, path)
         self.agent.load_state(arrays, fmt)
         self.buffer.load_state(arrays)
         self.obs = arrays["loop.obs"].copy()
         self.t, self.ep_len, self.episodes = (int(v) for v in arrays["loop.counters"])
         self.ep_return, self.elapsed, self.last_eval = (float(v) for v in arrays["loop.floats"])
         self.recent = deque(arrays["loop.recent"].tolist(), maxlen=10)
-        for name in ("batch_rng", "action_rng"):
-            set_rng(getattr(self, name), arrays[f"rng.{name}"])
-        set_rng(self.agent.rng, arrays["rng.agent"])
-        set_rng(self.eval_env.unwrapped.np_random, arrays["rng.eval_env"])
-        set_rng(self.env.action_space.np_random, arrays["rng.action_space"])
+        gens = {"rng.batch_rng": self.batch_rng, "rng.action_rng": self.action_rng,
+                "rng.agent": self.agent.rng, "rng.eval_env": self.eval_env.unwrapped.np_random,
+                "rng.action_space": self.env.action_space.np_random}
+        for key, gen in gens.items():
+            _restore(set_rng, path, key, gen, arrays[key])
         if "env.sim_state" in expected:
-            restore_env_state(self.env, arrays)
+            _restore(restore_env_state, path, "env.sim_state, env.rng", self.env, arrays)
         else:  # not MuJoCo: the episode in progress restarts
             self.obs, _ = self.env.reset()
             self.ep_return, self.ep_len = 0.0, 0
-        _truncate_progress(self.out / "progress.csv", self.t)
+        self.saved_step = self.t
+        rundir.truncate_progress(self.out / "progress.csv", self.t, CSV_COLUMNS)
+
+
+def _restore(setter, path, key, *args):
+    try:
+        setter(*args)
+    except ValueError as exc:
+        raise checkpoint.CheckpointError(f"{path}: {key}: {exc}") from exc
 
 
 def _install_sigint(handler):
@@ -250,20 +279,6 @@ def _install_sigint(handler):
         return None
 
 
-def _truncate_progress(path, step):
-    """Drop CSV rows written after the checkpoint (a run killed between the two)."""
-    if not path.exists():
-        return
-    with open(path, newline="") as fh:
-        rows = list(csv.DictReader(fh))
-    keep = [r for r in rows if int(r["step"]) <= step]
-    if len(keep) != len(rows):
-        with open(path, "w", newline="") as fh:
-            writer = csv.DictWriter(fh, fieldnames=CSV_COLUMNS)
-            writer.writeheader()
-            writer.writerows(keep)
-
-
 def _progress_bar(enabled, total, initial):
     if not enabled:
         return None
@@ -272,34 +287,44 @@ def _progress_bar(enabled, total, initial):
     return tqdm(total=total, initial=initial, unit="step", dynamic_ncols=True, smoothing=0.05)
 
 
-def resume(run_dir, total_steps=None):
-    """A Trainer restored from ``run_dir/checkpoint.npz`` (optionally with a new step budget)."""
+def resume(run_dir, total_steps=None, env=None):
+    """A Trainer restored from ``run_dir/checkpoint.npz`` (optionally with a new step budget).
+
+    The run's ``config.json`` is the truth: the checkpoint must agree with it in everything
+    but ``total_steps``. ``env`` is an environment id the user typed; only then may the id
+    name a module (and it must equal the recorded one). The returned Trainer holds the run
+    directory's lock, released when its :meth:`Trainer.run` returns.
+    """
     run_dir = Path(run_dir)
     path = run_dir / "checkpoint.npz"
-    arrays, meta = checkpoint.load(path)
+    if not path.is_file():
+        raise checkpoint.CheckpointError(f"no checkpoint at {path}")
+    lock = rundir.RunLock(run_dir).acquire()
     try:
-        config_dict = dict(meta["config"])
-        if total_steps is not None:
-            config_dict["total_steps"] = int(total_steps)
-        config = from_dict(config_dict)
-    except (KeyError, TypeError, ValueError) as exc:
-        raise checkpoint.CheckpointError(f"{path} has an invalid config: {exc}") from exc
-    trainer = Trainer(config, run_dir)
-    dims = (meta.get("obs_dim"), meta.get("act_dim"))
-    if dims != (trainer.agent.obs_dim, trainer.agent.act_dim):
-        raise checkpoint.CheckpointError(
-            f"{path} was written for observation/action dimensions {dims}, but {config.env} has "
-            f"{(trainer.agent.obs_dim, trainer.agent.act_dim)}")
-    trainer.load(arrays, str(path), meta["format"])
-    trainer.last_info = {k: float(v) for k, v in dict(meta.get("last_info", {})).items()}
+        meta = checkpoint.read_meta(path)
+        config = rundir.run_config(run_dir, total_steps)
+        trusted_env_id(config.env, env, f"{run_dir / 'config.json'}")
+        rundir.check_meta(meta, config, path)
+        trainer = Trainer(config, run_dir)
+        rundir.check_meta(meta, config, path, trainer.agent.obs_dim, trainer.agent.act_dim)
+        arrays, _ = checkpoint.load(path, trainer.expected_state())
+        trainer.load(arrays, str(path), meta["format"])
+        trainer.last_info = rundir.last_info(meta, path)
+    except BaseException:
+        lock.release()
+        raise
+    trainer._lock = lock
     return trainer
 
 
 def train(config, out_dir, progress=True):
-    """Start a new run in ``out_dir`` (refuses a directory that already holds a checkpoint)."""
+    """Start a new run in ``out_dir`` (refuses a directory that already holds a run)."""
     out = Path(out_dir)
-    for name in ("checkpoint.npz", "progress.csv"):
-        if (out / name).exists():
-            raise FileExistsError(f"{out} already holds a run ({name}); use --resume {out} to "
-                                  "continue it, or choose another --out")
-    return Trainer(config, out).run(progress)
+    trainer = Trainer(config, out)  # a bad environment or config fails before any file
+    with rundir.RunLock(out) as lock:
+        for name in ("checkpoint.npz", "progress.csv"):
+            if (out / name).exists():
+                raise FileExistsError(f"{out} already holds a run ({name}); use --resume {out} "
+                                      "to continue it, or choose another --out")
+        trainer._lock = lock
+        return trainer.run(progress)

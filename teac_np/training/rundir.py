@@ -1,0 +1,178 @@
+"""A run directory's integrity: one process at a time, and a resume that trusts the run.
+
+- :class:`RunLock`: the process training a run holds an exclusive ``flock`` on
+  ``run.lock`` for its whole life; the kernel drops it if the process dies, so a stale lock
+  never blocks a later resume. A second process is refused with the holder's PID.
+- :func:`run_config`: the run's own ``config.json``, validated, is the truth on resume; the
+  checkpoint must agree with it (:func:`check_meta`) in everything but ``total_steps``.
+- :func:`check_counters`: the loop counters and buffer pointer are in range before use.
+- :func:`truncate_progress`: ``progress.csv`` is cut back to its last complete row at or
+  before the checkpoint's step (a last line without its newline was cut mid-write).
+"""
+
+from __future__ import annotations
+
+import csv
+import fcntl
+import json
+import os
+from pathlib import Path
+
+from teac_np.training.checkpoint import CheckpointError
+from teac_np.training.config import from_dict
+
+LOCK_NAME = "run.lock"
+MAY_CHANGE_ON_RESUME = ("total_steps",)
+
+
+class RunDirError(ValueError):
+    """A run directory that cannot be used: locked by another process, unwritable, edited."""
+
+
+def make_run_dir(path):
+    """Create ``path`` (and parents), with an error naming it when that is impossible."""
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError) as exc:
+        raise RunDirError(f"cannot use {path} as a run directory: a file is in the way "
+                          f"({exc.strerror})") from exc
+    except OSError as exc:
+        raise RunDirError(f"cannot create run directory {path}: {exc.strerror}") from exc
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise RunDirError(f"run directory {path} is not writable")
+    return path
+
+
+class RunLock:
+    """Exclusive lock on a run directory, as a context manager (re-entering is a no-op)."""
+
+    def __init__(self, run_dir):
+        self.path = Path(run_dir) / LOCK_NAME
+        self._fd = None
+
+    def acquire(self):
+        if self._fd is not None:
+            return self
+        make_run_dir(self.path.parent)
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+            os.close(fd)
+            raise RunDirError(f"{self.path.parent} is in use by another teac-np process "
+                              f"(PID {holder}); wait for it to finish or stop it") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        self._fd = fd
+        return self
+
+    def release(self):
+        if self._fd is not None:
+            os.close(self._fd)  # closing the descriptor drops the flock
+            self._fd = None
+
+    @property
+    def held(self):
+        return self._fd is not None
+
+    def __enter__(self):
+        return self.acquire()
+
+    def __exit__(self, *exc):
+        self.release()
+
+
+def run_config(run_dir, total_steps=None):
+    """The run's validated config from ``config.json`` (with a new step budget, if given)."""
+    path = Path(run_dir) / "config.json"
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise RunDirError(f"{path} is missing; it is the run's record of its config, so "
+                          "the run cannot be resumed without it") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise RunDirError(f"{path} is not readable JSON: {exc}") from exc
+    if not isinstance(data, dict) or not isinstance(data.get("config"), dict):
+        raise RunDirError(f"{path} has no \"config\" object")
+    values = dict(data["config"])
+    if total_steps is not None:
+        values["total_steps"] = int(total_steps)
+    try:
+        return from_dict(values)
+    except (TypeError, ValueError) as exc:
+        raise RunDirError(f"{path} holds an invalid config: {exc}") from exc
+
+
+def check_meta(meta, config, path, obs_dim=None, act_dim=None):
+    """Refuse a checkpoint whose recorded config, env or dimensions differ from the run's."""
+    try:
+        recorded = from_dict(meta["config"]).to_dict()
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CheckpointError(f"{path} has an invalid config: {exc}") from exc
+    mine = config.to_dict()
+    for key in [k for k in mine if k not in MAY_CHANGE_ON_RESUME]:
+        if recorded[key] != mine[key]:
+            raise CheckpointError(f"{path} was written with {key}={recorded[key]!r}, but the "
+                                  f"run's config.json has {key}={mine[key]!r}; it belongs to "
+                                  "another run")
+    if meta.get("env") != config.env:
+        raise CheckpointError(f"{path} records env {meta.get('env')!r}, config.json has "
+                              f"{config.env!r}")
+    for key, want in (("obs_dim", obs_dim), ("act_dim", act_dim)):
+        if want is not None and meta.get(key) != want:
+            raise CheckpointError(f"{path} was written for {key}={meta.get(key)!r}, but "
+                                  f"{config.env} has {key}={want}")
+
+
+def check_counters(arrays, capacity, path):
+    """Loop counters and buffer pointers must be non-negative and consistent."""
+    t, ep_len, episodes = (int(v) for v in arrays["loop.counters"])
+    n, ptr = arrays["buffer.obs"].shape[0], int(arrays["buffer.ptr"])
+    problems = []
+    if not (0 <= ep_len <= t and 0 <= episodes <= t):
+        problems.append(f"loop.counters (step, episode length, episodes) = {(t, ep_len, episodes)}")
+    if t < 0 or n != min(t, capacity) or ptr != t % capacity:
+        problems.append(f"buffer.ptr = {ptr} with {n} transitions held (capacity {capacity}, "
+                        f"step {t})")
+    if int(arrays["n_updates"]) < 0:
+        problems.append(f"n_updates = {int(arrays['n_updates'])}")
+    if "env.elapsed_steps" in arrays and int(arrays["env.elapsed_steps"]) < -1:
+        problems.append(f"env.elapsed_steps = {int(arrays['env.elapsed_steps'])}")
+    if problems:
+        raise CheckpointError(f"{path} has out-of-range counters: {'; '.join(problems)}")
+
+
+def last_info(meta, path):
+    """The diagnostics of the last update block recorded in the metadata, as floats."""
+    try:
+        return {str(k): float(v) for k, v in dict(meta.get("last_info", {})).items()}
+    except (TypeError, ValueError) as exc:
+        raise CheckpointError(f"{path} has malformed last_info metadata: {exc}") from exc
+
+
+def truncate_progress(path, step, columns):
+    """Keep the header and the complete rows with ``step`` <= the checkpoint's step."""
+    path = Path(path)
+    if not path.exists():
+        return
+    text = path.read_text()
+    lines = text.splitlines(keepends=True)
+    if not lines or next(csv.reader([lines[0]])) != list(columns):
+        raise RunDirError(f"{path} does not start with the header {','.join(columns)}")
+    keep = [lines[0] if lines[0].endswith("\n") else lines[0] + "\n"]
+    for number, line in enumerate(lines[1:], start=2):
+        if not line.endswith("\n"):
+            break  # cut mid-write: dropped, never glued to
+        row = next(csv.reader([line]))
+        try:
+            row_step = int(row[0])
+        except (IndexError, ValueError):
+            raise RunDirError(f"{path} line {number} has no step: {line.strip()!r}") from None
+        if row_step <= step:
+            keep.append(line)
+    if "".join(keep) != text:
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text("".join(keep))
+        os.replace(tmp, path)
