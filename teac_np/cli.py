@@ -40,17 +40,9 @@ def _add_config_flags(parser):
             parser.add_argument(*names, dest=f.name, type=kind, default=None, help=help_text)
 
 
-def _at_least_one(text):
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"invalid int value: {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    return value
-
-
 def build_parser():
+    from teac_np.bench.speed import add_arguments, positive_int
+
     parser = argparse.ArgumentParser(prog="teac-np", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -64,7 +56,7 @@ def build_parser():
 
     ev = sub.add_parser("eval", help="evaluate a checkpoint with the deterministic policy")
     ev.add_argument("checkpoint")
-    ev.add_argument("--episodes", type=_at_least_one, default=10)
+    ev.add_argument("--episodes", type=positive_int, default=10)
     ev.add_argument("--env", help="environment id, only to confirm one naming a module "
                     "(module:Env-v0); it must match the recorded id")
     ev.add_argument("--seed", type=int, default=12345, help="seed of the evaluation environment")
@@ -77,8 +69,6 @@ def build_parser():
                       help="diagnostics figure (default: FIG_diagnostics.png)")
 
     bench = sub.add_parser("bench", help="speed benchmark (env-steps/s, phases, peers)")
-    from teac_np.bench.speed import add_arguments
-
     add_arguments(bench)
 
     sub.add_parser("gradcheck", help="print the gradient-check report")

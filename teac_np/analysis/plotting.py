@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -26,12 +27,41 @@ def read_progress(run_dir):
         rows = list(csv.DictReader(fh))
     if not rows:
         raise ValueError(f"{path} has no rows")
-    return {key: np.array([float(r[key]) for r in rows]) for key in rows[0]}
+    needed = ("step", "eval_return_mean")
+    if any(key not in rows[0] for key in needed):
+        raise ValueError(f"{path} lacks the column(s) "
+                         f"{', '.join(k for k in needed if k not in rows[0])}")
+    columns = {}
+    for key in rows[0]:
+        try:
+            columns[key] = np.array([float(r[key]) for r in rows])
+        except (TypeError, ValueError):
+            bad = next(i for i, r in enumerate(rows) if not _is_number(r[key]))
+            raise ValueError(f"{path} line {bad + 2}: column {key} is {rows[bad][key]!r}, not a "
+                             "number (a truncated or edited file?)") from None
+    return columns
+
+
+def _is_number(text):
+    try:
+        float(text)
+    except (TypeError, ValueError):
+        return False
+    return True
 
 
 def read_config(run_dir):
+    """The ``config`` object of a run's ``config.json`` ({} when the run has none)."""
     path = Path(run_dir) / "config.json"
-    return json.loads(path.read_text())["config"] if path.exists() else {}
+    if not path.exists():
+        return {}
+    try:
+        data = json.loads(path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path} is not readable JSON: {exc}") from exc
+    if not isinstance(data, dict) or not isinstance(data.get("config"), dict):
+        raise ValueError(f"{path} has no \"config\" object")
+    return data["config"]
 
 
 def run_labels(configs):
@@ -98,9 +128,13 @@ def plot_runs(run_dirs, out, diagnostics_out=None):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    groups = group_runs(run_dirs)
     out = Path(out)
     diagnostics_out = Path(diagnostics_out or out.with_name(out.stem + "_diagnostics.png"))
+    for path in (out, diagnostics_out):
+        if path.is_dir() or not path.parent.is_dir() or not os.access(path.parent, os.W_OK):
+            raise ValueError(f"cannot write {path}: it is a directory, or {path.parent} is "
+                             "not a writable directory")
+    groups = group_runs(run_dirs)
     env = next(iter(groups.values()))[0][2].get("env", "")
 
     fig, ax = plt.subplots(figsize=(6.4, 4.2))

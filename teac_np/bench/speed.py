@@ -265,9 +265,20 @@ def run_bench(args):
     return 0
 
 
+def positive_int(text):
+    """An argparse type: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid int value: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
 def add_arguments(parser):
     """The ``teac-np bench`` options, on any argparse parser."""
-    parser.add_argument("--steps", type=int, default=2000,
+    parser.add_argument("--steps", type=positive_int, default=2000,
                         help="timed environment steps per measurement (default 2000)")
     parser.add_argument("--threads", choices=("1", "2", "both"), default="both",
                         help="BLAS threads (torch threads for SB3, XLA threads for SBX)")
