@@ -5,27 +5,16 @@ Issue 10, defects 5 and 6: through the real command line, no traceback, a non-ze
 
 from __future__ import annotations
 
-import shutil
-
 import numpy as np
 import pytest
+import test_run_integrity
 from test_hostile_files import TINY_PENDULUM, assert_one_line_error, run_cli
 
 from teac_np import cli
 from teac_np.training import checkpoint
 from teac_np.training import loop as training
 
-
-@pytest.fixture(scope="module")
-def pendulum(tmp_path_factory):
-    out = tmp_path_factory.mktemp("pendulum") / "run"
-    assert cli.main(["train", "--out", str(out), *TINY_PENDULUM]) == 0
-    return out
-
-
-@pytest.fixture
-def run(tmp_path, pendulum):
-    return shutil.copytree(pendulum, tmp_path / "run")
+pendulum, run = test_run_integrity.pendulum, test_run_integrity.run  # the same fixtures
 
 
 def test_train_out_not_a_directory_or_not_creatable(tmp_path):
