@@ -43,6 +43,8 @@ def _add_config_flags(parser):
 
 
 def build_parser():
+    from teac_np.bench.speed import add_arguments, positive_int
+
     parser = argparse.ArgumentParser(prog="teac-np", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -59,7 +61,9 @@ def build_parser():
 
     ev = sub.add_parser("eval", help="evaluate a checkpoint with the deterministic policy")
     ev.add_argument("checkpoint")
-    ev.add_argument("--episodes", type=int, default=10)
+    ev.add_argument("--episodes", type=positive_int, default=10)
+    ev.add_argument("--env", help="environment id, only to confirm one naming a module "
+                    "(module:Env-v0); it must match the recorded id")
     ev.add_argument("--seed", type=int, default=12345, help="seed of the evaluation environment")
     ev.add_argument("--video", metavar="PATH", help="record the first episode (.mp4 or .gif)")
 
@@ -72,8 +76,6 @@ def build_parser():
                       help="diagnostics figure (default: FIG_diagnostics.png)")
 
     bench = sub.add_parser("bench", help="speed benchmark (env-steps/s, phases, peers)")
-    from teac_np.bench.speed import add_arguments
-
     add_arguments(bench)
 
     sweep = sub.add_parser("sweep", help="run every run of a TOML spec (resumable)")
@@ -107,11 +109,14 @@ def cmd_train(args):
 
     if args.resume:
         given = [f.name for f in dataclasses.fields(TEACConfig) if f.name not in ("variant",
-                 "total_steps") and getattr(args, f.name, None) is not None]
+                 "total_steps", "env") and getattr(args, f.name, None) is not None]
         if given or args.variant:
             raise ValueError("--resume continues a run with its saved config; only --steps "
                              f"may change (got {', '.join(given or ['--variant'])})")
-        trainer = training.resume(args.resume, args.total_steps)
+        if args.out:
+            raise ValueError(f"--resume continues the run in its own directory "
+                             f"({args.resume}); --out {args.out} cannot be given with it")
+        trainer = training.resume(args.resume, args.total_steps, args.env)
     else:
         if not args.out:
             raise ValueError("train needs --out RUN_DIR (or --resume RUN_DIR)")
@@ -137,7 +142,7 @@ def cmd_eval(args):
     from teac_np.training.evaluate import evaluate_checkpoint
 
     mean, std, returns, note = evaluate_checkpoint(args.checkpoint, args.episodes, args.seed,
-                                                   args.video)
+                                                   args.video, args.env)
     print(f"return over {len(returns)} episodes: mean {mean:.1f}, std {std:.1f}")
     if note:
         print(note)
@@ -198,10 +203,20 @@ def main(argv=None):
                "summarize": cmd_summarize}[args.command]
     try:
         return handler(args)
-    except (ValueError, EnvError, CheckpointError, TrainingError, SweepError, FileExistsError,
-            FileNotFoundError) as exc:
-        print(f"teac-np {args.command}: error: {exc}", file=sys.stderr)
+    except (ValueError, EnvError, CheckpointError, TrainingError, SweepError, OSError) as exc:
+        print(f"teac-np {args.command}: error: {_one_line(exc)}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # before the training loop's own Ctrl-C handler is installed
+        print(f"teac-np {args.command}: error: interrupted (Ctrl-C) before anything was "
+              "saved", file=sys.stderr)
+        return 130
+
+
+def _one_line(exc):
+    """An input error's message on one line; an OSError's names its file."""
+    if isinstance(exc, OSError) and exc.strerror and exc.filename is not None:
+        return f"{exc.filename}: {exc.strerror}"
+    return " ".join(str(exc).split())
 
 
 if __name__ == "__main__":

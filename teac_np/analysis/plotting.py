@@ -8,6 +8,7 @@ environments get one panel each.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -40,10 +41,13 @@ def plot_runs(run_dirs, out, diagnostics_out=None, by=None):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    groups = group_runs(run_dirs, by)
     out = Path(out)
     diagnostics_out = Path(diagnostics_out or out.with_name(out.stem + "_diagnostics.png"))
-    env = ", ".join(dict.fromkeys(runs[0][2].get("env", "") for runs in groups.values()))
+    for path in (out, diagnostics_out):
+        if path.is_dir() or not path.parent.is_dir() or not os.access(path.parent, os.W_OK):
+            raise ValueError(f"cannot write {path}: it is a directory, or {path.parent} is "
+                             "not a writable directory")
+    groups = group_runs(run_dirs, by)
 
     envs = list(dict.fromkeys(runs[0][2].get("env", "") for runs in groups.values()))
     fig, axes = plt.subplots(1, len(envs), figsize=(6.4 * len(envs), 4.2), squeeze=False)

@@ -26,24 +26,41 @@ def read_progress(run_dir):
         rows = list(csv.DictReader(fh))
     if not rows:
         raise ValueError(f"{path} has no rows")
-    try:
-        return {key: np.array([float(r[key]) for r in rows]) for key in rows[0]}
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{path}: a row is incomplete or not numeric ({exc})") from None
+    needed = ("step", "eval_return_mean")
+    if any(key not in rows[0] for key in needed):
+        raise ValueError(f"{path} lacks the column(s) "
+                         f"{', '.join(k for k in needed if k not in rows[0])}")
+    columns = {}
+    for key in rows[0]:
+        try:
+            columns[key] = np.array([float(r[key]) for r in rows])
+        except (TypeError, ValueError):
+            bad = next(i for i, r in enumerate(rows) if not _is_number(r[key]))
+            raise ValueError(f"{path} line {bad + 2}: column {key} is {rows[bad][key]!r}, not a "
+                             "number (a truncated or edited file?)") from None
+    return columns
 
 
 def read_config(run_dir):
-    """The ``config`` table of a run's ``config.json`` ({} when there is none)."""
+    """The ``config`` object of a run's ``config.json`` ({} when the run has none)."""
     path = Path(run_dir) / "config.json"
     if not path.exists():
         return {}
     try:
-        config = json.loads(path.read_text())["config"]
-        if not isinstance(config, dict):
-            raise TypeError("config is not a table")
-    except (ValueError, KeyError, TypeError) as exc:
-        raise ValueError(f"{path}: not a run's config.json ({exc})") from None
-    return config
+        data = json.loads(path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path} is not readable JSON: {exc}") from exc
+    if not isinstance(data, dict) or not isinstance(data.get("config"), dict):
+        raise ValueError(f"{path} has no \"config\" object")
+    return data["config"]
+
+
+def _is_number(text):
+    try:
+        float(text)
+    except (TypeError, ValueError):
+        return False
+    return True
 
 
 def find_runs(paths):
