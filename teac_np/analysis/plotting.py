@@ -48,6 +48,7 @@ def plot_runs(run_dirs, out, diagnostics_out=None, by=None):
             raise ValueError(f"cannot write {path}: it is a directory, or {path.parent} is "
                              "not a writable directory")
     groups = group_runs(run_dirs, by)
+    env = ", ".join(dict.fromkeys(runs[0][2].get("env", "") for runs in groups.values()))
 
     envs = list(dict.fromkeys(runs[0][2].get("env", "") for runs in groups.values()))
     fig, axes = plt.subplots(1, len(envs), figsize=(6.4 * len(envs), 4.2), squeeze=False)

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from teac_np.training.config import TEACConfig, make_config
+from teac_np.training.envs import EnvError, trusted_env_id
 
 SECTIONS = ("base", "grid", "zip")
 _SAFE = re.compile(r"^[A-Za-z0-9._+-]+$")
@@ -205,6 +206,11 @@ def _config(where, name, values):
                             "directory cannot carry")
     if "/" in str(values.get("env", "")) or ".." in str(values.get("env", "")):
         raise SpecError(f"{where}: run {name}: env {values['env']!r} cannot name a directory")
+    if "env" in values:  # a spec is a file: its ids are looked up, never imported
+        try:
+            trusted_env_id(values["env"], source=where)
+        except EnvError as exc:
+            raise SpecError(str(exc)) from None
     try:
         return make_config(variant, **values)
     except ValueError as exc:

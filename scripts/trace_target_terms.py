@@ -1,0 +1,104 @@
+"""Replay a run (deterministic: same seed, same numbers) and record, for every update, the
+terms of Eq. 41's critic target and what follows them.
+
+    python scripts/trace_target_terms.py OUT.npz SEED STEPS [--flag value ...]
+
+Extra flags are ``teac-np train`` config fields (``--target-kl exact``). Per update it
+records the batch statistics of r, Q_tar, −(α+β) log π_θ(a'|s'), +α log π_θ̂(a'|s'), the
+per-sample log-ratio log π_θ(a'|s') − log π_θ̂(a'|s') (its largest value and largest
+magnitude), the exact KL at each s' (mean and largest), y, the critic loss, the norm of
+the critic's gradient and the actor's log-std on the s rows. A run that ends on a NaN is
+recorded up to that update. The functions are observed by wrapping the ones the agent
+calls (``losses.critic_target``, ``distributions.sample``,
+``distributions.log_prob_from_u``, the critic's Adam step); the numbers are not changed.
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+
+import numpy as np
+
+from teac_np.cli import _config_from_args, build_parser
+from teac_np.core import distributions as dist
+from teac_np.core import losses
+from teac_np.training.loop import Trainer, TrainingError
+
+COLUMNS = ("step", "update", "alpha", "beta", "r_mean", "qtar_mean", "qtar_min",
+           "ent_term_mean", "ent_term_min", "old_term_mean", "old_term_max", "logratio_mean",
+           "logratio_max", "logratio_absmax", "kl_s2_mean", "kl_s2_max", "y_mean", "y_min",
+           "critic_loss", "critic_grad_norm", "logstd_min", "logstd_mean", "kl_exact")
+
+
+def trace(config, out_dir):
+    trainer = Trainer(config, out_dir)
+    agent, rows, stash = trainer.agent, [], {}
+    sample, log_prob_from_u, critic_target = dist.sample, dist.log_prob_from_u, losses.critic_target
+
+    def sample_spy(mu, log_std, xi, squash=True):
+        stash.setdefault("mu", mu)
+        stash.setdefault("log_std", log_std)
+        return sample(mu, log_std, xi, squash)
+
+    def old_spy(u, mu, log_std, squash=True):
+        stash.setdefault("mu_old", mu)
+        stash.setdefault("log_std_old", log_std)
+        return log_prob_from_u(u, mu, log_std, squash)
+
+    def target_spy(r, done, q_targ, logp, logp_old, alpha, beta, gamma):
+        n = r.shape[0]
+        ratio = (logp - logp_old).astype(np.float64)
+        kl = dist.gaussian_kl(stash["mu"][n:], stash["log_std"][n:], stash["mu_old"][n:],
+                              stash["log_std_old"][n:])
+        y, grads = critic_target(r, done, q_targ, logp, logp_old, alpha, beta, gamma)
+        ent, old = -(alpha + beta) * logp, alpha * logp_old
+        stash["row"] = [r.mean(), q_targ.mean(), q_targ.min(), ent.mean(), ent.min(),
+                        old.mean(), old.max(), ratio.mean(), ratio.max(), np.abs(ratio).max(),
+                        kl.mean(), kl.max(), y.mean(), y.min()]
+        return y, grads
+
+    critic_step = agent.critic_opt.step
+
+    def critic_step_spy(grad):
+        stash["grad_norm"] = float(np.linalg.norm(grad.astype(np.float64)))
+        return critic_step(grad)
+
+    update = agent.update
+
+    def update_spy(batch, *args, **kwargs):
+        stash.clear()
+        alpha, beta = agent.alpha, agent.beta
+        info = update(batch, *args, **kwargs)
+        ls = stash["log_std"][: batch[0].shape[0]]
+        rows.append([trainer.t, agent.n_updates, alpha, beta, *stash["row"],
+                     info["critic_loss"], stash["grad_norm"], ls.min(), ls.mean(),
+                     info["kl_exact"]])
+        return info
+
+    dist.sample, dist.log_prob_from_u, losses.critic_target = sample_spy, old_spy, target_spy
+    agent.critic_opt.step, agent.update = critic_step_spy, update_spy
+    try:
+        trainer.run(progress=False)
+        ended = "finished"
+    except TrainingError as exc:
+        ended = str(exc)
+    finally:
+        dist.sample, dist.log_prob_from_u, losses.critic_target = (sample, log_prob_from_u,
+                                                                   critic_target)
+    return np.array(rows, dtype=np.float64), ended
+
+
+def main(argv):
+    out, seed, steps, *flags = argv
+    args = build_parser().parse_args(["train", "--out", "unused", "--seed", seed, "--steps",
+                                      steps, *flags])
+    config = _config_from_args(args)
+    table, ended = trace(config, tempfile.mkdtemp(prefix="teac_trace_"))
+    np.savez_compressed(out, table=table, columns=np.array(COLUMNS), ended=np.array(ended),
+                        config=np.array(str(config.to_dict())))
+    print(f"{out}: {len(table)} updates; {ended}")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

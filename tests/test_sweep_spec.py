@@ -1,0 +1,85 @@
+"""Sweep specs: the runs a TOML spec names, and one clear error for each kind of bad spec."""
+
+from __future__ import annotations
+
+import pytest
+from helpers_sweep import cli, write_spec
+
+from teac_np.training.sweep import config_flags
+from teac_np.training.sweep_spec import SpecError, expand, load_spec
+
+BASE = {"base": {"env": "Hopper-v5", "total_steps": 2000}}
+
+
+def test_grid_is_the_product_seed_major_and_named_by_swept_values():
+    runs = expand({**BASE, "grid": {"variant": ["teac", "sac"], "tau": [0.01, 0.1],
+                                    "seed": [0, 1]}})
+    assert [r.name for r in runs[:4]] == ["variant=teac/tau=0.01/seed=0",
+                                          "variant=teac/tau=0.1/seed=0",
+                                          "variant=sac/tau=0.01/seed=0",
+                                          "variant=sac/tau=0.1/seed=0"]
+    assert len(runs) == 8 and runs[4].name.endswith("seed=1")
+    sac = runs[2].config
+    assert (sac.variant, sac.alpha_init, sac.learn_alpha, sac.tau, sac.total_steps) == \
+        ("sac", 0.0, False, 0.01, 2000)  # the variant's preset, then the swept values
+
+
+def test_zip_values_go_together_and_a_label_names_them():
+    spec = {**BASE, "grid": {"seed": [3]},
+            "zip": [{"label": ["small", "large"], "tau": [0.005, 0.1], "lr_alpha": [1e-4, 1e-3]}]}
+    runs = expand(spec)
+    assert [r.name for r in runs] == ["label=small/seed=3", "label=large/seed=3"]
+    assert [(r.config.tau, r.config.lr_alpha) for r in runs] == [(0.005, 1e-4), (0.1, 1e-3)]
+
+
+@pytest.mark.parametrize(("spec", "message"), [
+    ({**BASE, "grid": {"taux": [1]}}, "unknown config field 'taux'"),
+    ({"base": {"hiden": [8]}}, "unknown config field 'hiden'"),
+    ({**BASE, "grids": {}}, "unknown section 'grids'"),
+    ({**BASE, "grid": {"seed": []}}, "seed: an empty list"),
+    ({**BASE, "grid": {"seed": 3}}, "seed: must be a list"),
+    ({**BASE, "grid": {"tau": [0.1, -1.0]}}, "run tau=-1.0: tau must be a finite number > 0"),
+    ({**BASE, "grid": {"variant": ["teac", "ppo"]}}, "run variant=ppo: unknown variant 'ppo'"),
+    ({**BASE, "grid": {"seed": [1, 1]}}, "have the same config (a duplicate run)"),
+    ({**BASE, "grid": {"seed": [1.5]}}, "seed must be int"),
+    ({**BASE, "grid": {"hidden": [[64, "x"]]}}, "hidden must be a list of integer widths"),
+    ({**BASE, "grid": {"tau": [0.1]}, "zip": [{"tau": [0.2]}]}, "tau is set in more than one"),
+    ({"base": {"seed": 1}, "grid": {"seed": [2]}}, "seed is set in more than one"),
+    ({**BASE, "zip": [{"tau": [0.1, 0.2], "seed": [1]}]}, "must have one length"),
+    ({**BASE, "zip": [{"label": ["a/b"], "tau": [0.1]}]}, "label 'a/b' must be"),
+    ({**BASE, "zip": [{"label": ["a", "a"], "tau": [0.1, 0.2]}]}, "labels repeat"),
+    ({"grid": {"env": ["../x"]}}, "cannot name a directory"),
+    ({"grid": {"env": ["os:Hopper-v5"]}}, "which would import the module 'os'"),
+    ({"grid": {"env": ["NoSuchEnv-v9"]}}, "not a registered Gymnasium id"),
+])
+def test_each_spec_error_names_the_field(spec, message):
+    with pytest.raises(SpecError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        expand(spec, "spec.toml")
+
+
+def test_a_bad_toml_file_is_one_line_naming_the_file(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text("[base\nenv = 1\n")
+    with pytest.raises(SpecError, match="bad.toml: not valid TOML"):
+        load_spec(path)
+    done = cli("sweep", path, "--out", tmp_path / "sw")
+    assert done.returncode == 2 and done.stderr.count("\n") == 1
+    assert "bad.toml: not valid TOML" in done.stderr and "Traceback" not in done.stderr
+    assert not (tmp_path / "sw").exists()  # nothing ran
+
+
+def test_spec_errors_through_the_cli_exit_2_before_anything_runs(tmp_path):
+    spec = write_spec(tmp_path, extra='[grid]\nseed = [0]\nlr_actor = [0.0]\n')
+    done = cli("sweep", spec, "--out", tmp_path / "sw")
+    assert done.returncode == 2 and "lr_actor must be a finite number > 0" in done.stderr
+    assert not (tmp_path / "sw").exists()
+
+
+def test_config_flags_rebuild_the_same_config():
+    from teac_np.cli import _config_from_args, build_parser
+
+    for run in expand({**BASE, "grid": {"variant": ["teac", "sac", "published-code"]},
+                       "zip": [{"hidden": [[8, 8], [16]], "squash": [True, False]}]}):
+        flags = config_flags(run.config)
+        args = build_parser().parse_args(["train", "--out", "x", *flags])
+        assert _config_from_args(args) == run.config
