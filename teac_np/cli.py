@@ -52,7 +52,8 @@ def build_parser():
     train.add_argument("--out", help="run directory (config.json, progress.csv, checkpoint.npz)")
     train.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR")
     train.add_argument("--variant", choices=VARIANTS, default=None,
-                       help="teac (paper), sac (α ≡ 0), trust-region (β ≡ 0), published-code")
+                       help="teac (the default), paper (as written), sac (α ≡ 0), "
+                       "trust-region (β ≡ 0), published-code")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
     train.add_argument("--progress", choices=("bar", "lines", "none"), default=None,
                        help="bar (default), lines (a 'progress step=…' line every 1,000 "

@@ -83,3 +83,13 @@ def test_config_flags_rebuild_the_same_config():
         flags = config_flags(run.config)
         args = build_parser().parse_args(["train", "--out", "x", *flags])
         assert _config_from_args(args) == run.config
+
+
+def test_every_committed_spec_expands_to_valid_runs():
+    from pathlib import Path
+
+    specs = sorted((Path(__file__).resolve().parents[1] / "results" / "specs").glob("*.toml"))
+    assert specs, "results/specs holds the experiments' specs"
+    for spec in specs:
+        runs = expand(load_spec(spec), str(spec))
+        assert all(r.config.total_steps == 100_000 for r in runs), spec

@@ -15,12 +15,13 @@ import os
 import typing
 from dataclasses import dataclass
 
-VARIANTS = ("teac", "sac", "trust-region", "published-code")
+VARIANTS = ("teac", "paper", "sac", "trust-region", "published-code")
 ETA_RULES = ("constant", "more", "gac")
 
 # Settings each variant implies. A variant is a preset: fields named here are set by it.
 VARIANT_PRESETS = {
-    "teac": {},
+    "teac": {},  # TEAC's default (derivations/divergence.md); until chosen, the paper's
+    "paper": {},  # the paper exactly as written: Eq. 41 with one sample, Eq. 49's plain step
     "sac": {"alpha_init": 0.0, "learn_alpha": False},
     "trust-region": {"beta_init": 0.0, "learn_beta": False},
     "published-code": {
@@ -38,7 +39,7 @@ class TEACConfig:
 
     # --- the algorithm -------------------------------------------------------------------
     variant: str = "teac"
-    """Which algorithm: teac (the paper), sac, trust-region or published-code."""
+    """Which algorithm: teac (TEAC's default), paper (exactly as written), sac, trust-region or published-code."""
     gamma: float = 0.99
     """Discount γ (Table 1)."""
     tau: float = 0.005
