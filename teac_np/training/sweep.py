@@ -112,9 +112,19 @@ def read_commits(run_dir):
 
 
 def execute(run, run_dir):
-    """Run one run to its end in a child process (for backends without a driver loop)."""
+    """Run one run to its end in a child process (for backends without a driver loop).
+
+    A KeyboardInterrupt in the caller (Ctrl-C, or Ray cancelling the task) is passed on to
+    the child as SIGINT: it stops at a step boundary with a checkpoint, and the run is
+    "stopped" (a later execute resumes it).
+    """
     proc = start_run(run, run_dir)
-    _, err = proc.communicate()
+    try:
+        _, err = proc.communicate()
+    except KeyboardInterrupt:
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate()
+        return outcome(proc.returncode, last_error_line(err), True)
     return outcome(proc.returncode, last_error_line(err), False)
 
 
