@@ -70,7 +70,10 @@ def clear_partial(run_dir):
 
 
 def _die_with_parent():
-    """In the child: SIGKILL when the parent dies (Linux), so no run outlives its worker."""
+    """In the child: SIGKILL when the parent dies (Linux), so no run outlives its worker;
+    and SIGINT unblocked, which a Ray worker blocks and a child would inherit (the train
+    process could then not be stopped at a step boundary)."""
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     try:
         ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
     except (OSError, AttributeError):
@@ -120,12 +123,22 @@ def execute(run, run_dir):
     """
     proc = start_run(run, run_dir)
     try:
-        _, err = proc.communicate()
+        err = _stderr_at_exit(proc)
     except KeyboardInterrupt:
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate()
         return outcome(proc.returncode, last_error_line(err), True)
     return outcome(proc.returncode, last_error_line(err), False)
+
+
+def _stderr_at_exit(proc):
+    """Wait for the process (its stdout dropped); wakes every second so that an interrupt
+    raised from outside without a signal (Ray's ``cancel``) is not held up."""
+    while True:
+        try:
+            return proc.communicate(timeout=1.0)[1]
+        except subprocess.TimeoutExpired:
+            continue
 
 
 # --- the sweep's record ---------------------------------------------------------------

@@ -146,6 +146,9 @@ class RayDriver:
         self.rate_mark = (time.monotonic(), 0)
 
     def _on_sigint(self, signum, frame):
+        if self.cancelled:  # a second Ctrl-C: end the workers now (runs keep their last
+            for ref in self.pending:  # evaluation's checkpoint)
+                self.ray.cancel(ref, force=True)
         self.stopping = True
 
     def run(self, retry_failed=False):
