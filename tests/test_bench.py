@@ -95,3 +95,30 @@ def test_peer_table_prints_ratio_at_the_same_thread_count_and_cores_busy(capsys)
                             {1: 100.0}, (1, 2), steps=10)
     row = next(line for line in capsys.readouterr().out.splitlines() if "SBX" in line)
     assert row.split()[-3:] == ["200.0", "0.50", "1.41"]  # rate, teac-np/peer, cores busy
+
+
+def test_concurrent_runs_n_one_thread_loops_at_once_and_sums_their_rates(capsys):
+    from teac_np import cli
+
+    assert cli.main(["bench", "--concurrent", "2", "--steps", "40", "--no-peers"]) == 0
+    out = capsys.readouterr().out
+    row = next(line for line in out.splitlines() if line.strip().startswith("teac-np (NumPy)"))
+    fields = row.replace(",", " ").split()
+    procs, aggregate, rates = int(fields[2]), float(fields[3]), [float(f) for f in fields[4:6]]
+    assert procs == 2 and abs(aggregate - sum(rates)) < 0.15 and min(rates) > 0
+    shared = float(out.split("all open together for ")[1].split()[0])
+    assert shared > 0  # the two clocks ran at the same time
+    assert "BLAS threads per process: [1], [1]" in out
+    assert "peers: skipped (--no-peers)" in out
+
+
+def test_concurrent_table_notes_a_peer_that_is_not_installed(capsys):
+    from teac_np.bench import concurrent
+
+    ours = [{"peer": "teac", "steps_per_s": 240.0, "cores": 1.0},
+            {"peer": "teac", "steps_per_s": 230.0, "cores": 0.9}]
+    concurrent.print_table(2, [("teac", ours),
+                               ("sb3", [{"peer": "sb3", "missing": ["torch"]}])], 10)
+    out = capsys.readouterr().out
+    assert "470.0   240.0, 230.0" in out and "(sum 1.90)" in out
+    assert "skipped: torch not importable" in out and bench_peers.INSTALL_HINT in out

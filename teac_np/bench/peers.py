@@ -151,16 +151,26 @@ def run_in_subprocess(peer, threads, steps, seed=0, timeout=900, extra=()):
     missing = missing_modules(peer)
     if missing:
         return {"peer": peer, "threads": threads, "missing": missing}
-    cmd = [sys.executable, "-m", "teac_np.bench.peers", "--peer", peer, "--threads",
-           str(threads), "--steps", str(steps), "--seed", str(seed), *extra]
     try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=False)
+        proc = subprocess.run(peer_command(peer, threads, steps, seed, extra),
+                              capture_output=True, text=True, timeout=timeout, check=False)
     except subprocess.TimeoutExpired:
         return {"peer": peer, "threads": threads, "error": f"timed out after {timeout} s"}
-    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
-    if proc.returncode != 0 or not lines:
-        tail = " | ".join(proc.stderr.strip().splitlines()[-3:])
-        return {"peer": peer, "threads": threads, "error": f"exit {proc.returncode}: {tail}"}
+    return parse_result(peer, threads, proc.returncode, proc.stdout, proc.stderr)
+
+
+def peer_command(peer, threads, steps, seed=0, extra=()):
+    """The command line that times one peer in its own interpreter."""
+    return [sys.executable, "-m", "teac_np.bench.peers", "--peer", peer, "--threads",
+            str(threads), "--steps", str(steps), "--seed", str(seed), *extra]
+
+
+def parse_result(peer, threads, returncode, stdout, stderr):
+    """A timing child's result: its last JSON line, or ``{"error": ...}`` with its stderr."""
+    lines = [ln for ln in stdout.splitlines() if ln.startswith("{")]
+    if returncode != 0 or not lines:
+        tail = " | ".join(stderr.strip().splitlines()[-3:])
+        return {"peer": peer, "threads": threads, "error": f"exit {returncode}: {tail}"}
     return json.loads(lines[-1])
 
 

@@ -241,7 +241,11 @@ def print_memory(obs_dim, act_dim, config):
 
 
 def run_bench(args):
-    """Measure and print sections 1-6; returns 0."""
+    """Measure and print sections 1-6 (or, with ``--concurrent N``, N loops at once)."""
+    if getattr(args, "concurrent", None) is not None:
+        from teac_np.bench import concurrent
+
+        return concurrent.run(args.concurrent, args.steps, args.seed, args.peers)
     config = make_config()
     threads = {"1": [1], "2": [2], "both": [1, 2]}[str(args.threads)]
     print_header(config, args.steps)
@@ -274,6 +278,9 @@ def add_arguments(parser):
     parser.add_argument("--peers", action=argparse.BooleanOptionalAction, default=True,
                         help="also time SB3 SAC and SBX SAC in subprocesses")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--concurrent", type=int, default=None, metavar="N",
+                        help="instead: N teac-np loops at once, then N of each peer at once "
+                        "(one thread each): aggregate and per-process env-steps/s")
     return parser
 
 
