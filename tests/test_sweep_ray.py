@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from teac_np.training import sweep_ray
+from teac_np.training import checkpoint, sweep_ray
 from teac_np.training.sweep import SweepError, execute, run_sweep
 from teac_np.training.sweep_spec import expand, load_spec
 
@@ -124,14 +124,23 @@ def _kill_worker_after_first_checkpoint(run_dir, killed, timeout=120.0):
         time.sleep(0.02)
 
 
+@pytest.fixture(scope="module")
+def hopper_alone(tmp_path_factory):
+    """A one-run Hopper spec (3000 steps) and that run made alone, uninterrupted."""
+    root = tmp_path_factory.mktemp("hopper")
+    spec = write_spec(root / "one.toml", env="Hopper-v5", steps=3000,
+                      grid="\n[grid]\nseed = [0]\n")
+    (run,) = expand(load_spec(spec))
+    assert execute(run, root / "alone") == ("finished", None)
+    return spec, run.name, rows(root / "alone")
+
+
 @needs_ray
 @pytest.mark.skipif(sys.platform != "linux", reason="reads /proc to find the worker")
-def test_ray_retries_a_killed_worker_and_the_run_resumes_exactly(ray_local, tmp_path):
-    grid = '\n[grid]\nseed = [0]\n'
-    spec = write_spec(tmp_path / "one.toml", env="Hopper-v5", steps=3000, grid=grid)
-    (run,) = expand(load_spec(spec))
-    assert execute(run, tmp_path / "alone") == ("finished", None)
-    run_dir = tmp_path / "ray" / run.name
+def test_ray_retries_a_killed_worker_and_the_run_resumes_exactly(ray_local, hopper_alone,
+                                                                tmp_path):
+    spec, name, alone = hopper_alone
+    run_dir = tmp_path / "ray" / name
     killed = {}
     killer = threading.Thread(target=_kill_worker_after_first_checkpoint,
                               args=(run_dir, killed), daemon=True)
@@ -142,8 +151,35 @@ def test_ray_retries_a_killed_worker_and_the_run_resumes_exactly(ray_local, tmp_
     assert 300 <= killed["step"] < 3000
     assert not killed["train_running"]  # it died with its worker (PR_SET_PDEATHSIG)
     assert counts["finished"] == 1
-    assert rows(run_dir) == rows(tmp_path / "alone")
-    assert len(rows(run_dir)) == 10
+    assert rows(run_dir) == alone
+    assert len(alone) == 10
+
+
+def _interrupt_after_first_checkpoint(run_dir, sent, timeout=120.0):
+    """Ctrl-C to this process (the sweep's driver) once the run holds a checkpoint."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and not (run_dir / "checkpoint.npz").exists():
+        time.sleep(0.02)
+    sent["step"] = sweep_ray.last_step(run_dir)
+    os.kill(os.getpid(), signal.SIGINT)
+
+
+@needs_ray
+def test_ctrl_c_stops_ray_runs_with_a_checkpoint_and_a_rerun_finishes_them_exactly(
+        ray_local, hopper_alone, tmp_path):
+    spec, name, alone = hopper_alone
+    run_dir, sent = tmp_path / "ray" / name, {}
+    thread = threading.Thread(target=_interrupt_after_first_checkpoint, args=(run_dir, sent),
+                              daemon=True)
+    thread.start()
+    counts = run_sweep(spec, tmp_path / "ray", backend="ray")
+    thread.join(timeout=5)
+    assert counts["stopped"] == 1, counts
+    assert sent["step"] < 3000
+    stopped_at = int(checkpoint.load(run_dir / "checkpoint.npz")[0]["loop.counters"][0])
+    assert 300 <= stopped_at < 3000  # stopped mid-run, by the train process itself
+    assert run_sweep(spec, tmp_path / "ray", backend="ray")["finished"] == 1
+    assert rows(run_dir) == alone
 
 
 @needs_ray

@@ -132,8 +132,9 @@ def execute(run, run_dir):
 
 
 def _stderr_at_exit(proc):
-    """Wait for the process (its stdout dropped); wakes every second so that an interrupt
-    raised from outside without a signal (Ray's ``cancel``) is not held up."""
+    """Wait for the process (its stdout dropped). Ray's ``cancel`` raises its interrupt
+    without a signal, so a wait blocked on the pipes sees it only when the child next
+    writes (every 1000 steps); waking every second bounds that delay."""
     while True:
         try:
             return proc.communicate(timeout=1.0)[1]

@@ -152,14 +152,14 @@ class RayDriver:
         self.stopping = True
 
     def run(self, retry_failed=False):
-        for run in self.sweep.todo(retry_failed):
-            ref = self.task.remote(run.name, run.config.to_dict(),
-                                   str(self.sweep.out / run.name))
-            self.pending[ref] = run.name
-            self.sweep.set(run.name, "running")
         old = signal.signal(signal.SIGINT, self._on_sigint)
         last = time.monotonic()
         try:
+            for run in self.sweep.todo(retry_failed):
+                ref = self.task.remote(run.name, run.config.to_dict(),
+                                       str(self.sweep.out / run.name))
+                self.pending[ref] = run.name
+                self.sweep.set(run.name, "running")
             while self.pending:
                 done, _ = self.ray.wait(list(self.pending), num_returns=1, timeout=0.5)
                 for ref in done:
