@@ -147,7 +147,7 @@ class RayDriver:
 
     def _on_sigint(self, signum, frame):
         if self.cancelled:  # a second Ctrl-C: end the workers now (runs keep their last
-            for ref in self.pending:  # evaluation's checkpoint)
+            for ref in list(self.pending):  # evaluation's checkpoint)
                 self.ray.cancel(ref, force=True)
         self.stopping = True
 
@@ -215,6 +215,8 @@ class RayDriver:
 
 def run_ray(sweep, address, retry_failed, stream, every=10.0, max_retries=MAX_RETRIES):
     """Run the sweep's remaining runs as Ray tasks; returns the counts of each state."""
+    if not sweep.todo(retry_failed):
+        return sweep.counts()
     ray = import_ray(local=not address)
     started = start_ray(ray, address)
     try:
