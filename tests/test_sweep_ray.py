@@ -56,8 +56,14 @@ def ray_local():
     ray = sweep_ray.import_ray(local=True)
     if ray.is_initialized():
         ray.shutdown()
-    ray.init(num_cpus=2, _node_ip_address="127.0.0.1", include_dashboard=False,
-             object_store_memory=100 * 2**20)  # the tasks return two short strings
+    # Ray's processes inherit SIGINT ignored, as under a driver started with ``nohup`` or
+    # ``&``: the harder case for Ctrl-C (see sweep_ray.run_task).
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        ray.init(num_cpus=2, _node_ip_address="127.0.0.1", include_dashboard=False,
+                 object_store_memory=100 * 2**20)  # the tasks return two short strings
+    finally:
+        signal.signal(signal.SIGINT, old)
     assert [n["NodeManagerAddress"] for n in ray.nodes()] == ["127.0.0.1"]
     yield ray
     ray.shutdown()

@@ -48,26 +48,32 @@ def import_ray(local):
 
 
 def start_ray(ray, address):
-    """Connect to ``address``, or start a local instance on loopback; True if started here."""
+    """Connect to ``address``, or start a local instance on loopback (unless connected)."""
     if ray.is_initialized():
-        return False
+        return
     if address:
         ray.init(address=address)
     else:
         ray.init(num_cpus=os.cpu_count() or 1, _node_ip_address="127.0.0.1",
                  include_dashboard=False)
-    return True
 
 
 # --- the tasks ------------------------------------------------------------------------
 
 
 def run_task(name, config, run_dir):
-    """One run, in a Ray worker: rebuild its config from a plain dict and execute it."""
+    """One run, in a Ray worker: rebuild its config from a plain dict and execute it.
+
+    Ray's ``cancel`` interrupts a task through Python's SIGINT handler, which a worker
+    lacks when its driver was started with SIGINT ignored (``nohup``, ``cmd &`` in a
+    script): the handler is put back first, or a cancelled run would go on to its end.
+    """
     from teac_np.training.config import from_dict
     from teac_np.training.sweep import execute
     from teac_np.training.sweep_spec import Run
 
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     return execute(Run(name, {}, from_dict(config)), Path(run_dir))
 
 
@@ -218,12 +224,15 @@ def run_ray(sweep, address, retry_failed, stream, every=10.0, max_retries=MAX_RE
     if not sweep.todo(retry_failed):
         return sweep.counts()
     ray = import_ray(local=not address)
-    started = start_ray(ray, address)
+    owned = not ray.is_initialized()  # started here, so shut down here
     try:
+        start_ray(ray, address)
         nodes = check_shared_out(ray, sweep.out)
         print(f"sweep: Ray with {nodes} node(s), {ray.cluster_resources().get('CPU', 0):.0f} "
               "CPUs; every node sees --out", file=stream, flush=True)
         return RayDriver(ray, sweep, stream, every, max_retries).run(retry_failed)
+    except KeyboardInterrupt:  # Ctrl-C before the driver's own handler was in place
+        raise SweepError("stopped while Ray was starting; no run was started") from None
     finally:
-        if started:
+        if owned:
             ray.shutdown()
