@@ -70,7 +70,10 @@ def clear_partial(run_dir):
 
 
 def _die_with_parent():
-    """In the child: SIGKILL when the parent dies (Linux), so no run outlives its worker."""
+    """In the child: SIGKILL when the parent dies (Linux), so no run outlives its worker;
+    and SIGINT unblocked, which a Ray worker blocks and a child would inherit (the train
+    process could then not be stopped at a step boundary)."""
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     try:
         ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
     except (OSError, AttributeError):
@@ -112,10 +115,31 @@ def read_commits(run_dir):
 
 
 def execute(run, run_dir):
-    """Run one run to its end in a child process (for backends without a driver loop)."""
+    """Run one run to its end in a child process (for backends without a driver loop).
+
+    A KeyboardInterrupt in the caller (Ctrl-C, or Ray cancelling the task) is passed on to
+    the child as SIGINT: it stops at a step boundary with a checkpoint, and the run is
+    "stopped" (a later execute resumes it).
+    """
     proc = start_run(run, run_dir)
-    _, err = proc.communicate()
+    try:
+        err = _stderr_at_exit(proc)
+    except KeyboardInterrupt:
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate()
+        return outcome(proc.returncode, last_error_line(err), True)
     return outcome(proc.returncode, last_error_line(err), False)
+
+
+def _stderr_at_exit(proc):
+    """Wait for the process (its stdout dropped). Ray's ``cancel`` raises its interrupt
+    without a signal, so a wait blocked on the pipes sees it only when the child next
+    writes (every 1000 steps); waking every second bounds that delay."""
+    while True:
+        try:
+            return proc.communicate(timeout=1.0)[1]
+        except subprocess.TimeoutExpired:
+            continue
 
 
 # --- the sweep's record ---------------------------------------------------------------
