@@ -34,28 +34,40 @@ COLUMNS = ("step", "update", "alpha", "beta", "r_mean", "qtar_mean", "qtar_min",
 def trace(config, out_dir):
     trainer = Trainer(config, out_dir)
     agent, rows, stash = trainer.agent, [], {}
-    sample, log_prob_from_u, critic_target = dist.sample, dist.log_prob_from_u, losses.critic_target
+    sample, log_prob_from_u = dist.sample, dist.log_prob_from_u
+    critic_target, exact_target = losses.critic_target, losses.critic_target_exact_kl
 
     def sample_spy(mu, log_std, xi, squash=True):
-        stash.setdefault("mu", mu)
-        stash.setdefault("log_std", log_std)
-        return sample(mu, log_std, xi, squash)
+        out = sample(mu, log_std, xi, squash)
+        if "mu" not in stash:  # the update's first call: π_θ on [s; s']
+            stash.update(mu=mu, log_std=log_std, logp=out[2])
+        return out
 
     def old_spy(u, mu, log_std, squash=True):
-        stash.setdefault("mu_old", mu)
-        stash.setdefault("log_std_old", log_std)
-        return log_prob_from_u(u, mu, log_std, squash)
+        # dist.sample calls this too (with π_θ); π_θ̂'s call is the update's last before Eq. 41
+        out = log_prob_from_u(u, mu, log_std, squash)
+        stash.update(mu_old=mu, log_std_old=log_std, logp_old=out)
+        return out
 
-    def target_spy(r, done, q_targ, logp, logp_old, alpha, beta, gamma):
+    def record(r, q_targ, alpha, beta, y):
         n = r.shape[0]
+        logp, logp_old = stash["logp"][n:], stash["logp_old"][n:]
         ratio = (logp - logp_old).astype(np.float64)
         kl = dist.gaussian_kl(stash["mu"][n:], stash["log_std"][n:], stash["mu_old"][n:],
                               stash["log_std_old"][n:])
-        y, grads = critic_target(r, done, q_targ, logp, logp_old, alpha, beta, gamma)
         ent, old = -(alpha + beta) * logp, alpha * logp_old
         stash["row"] = [r.mean(), q_targ.mean(), q_targ.min(), ent.mean(), ent.min(),
                         old.mean(), old.max(), ratio.mean(), ratio.max(), np.abs(ratio).max(),
                         kl.mean(), kl.max(), y.mean(), y.min()]
+
+    def target_spy(r, done, q_targ, logp, logp_old, alpha, beta, gamma):
+        y, grads = critic_target(r, done, q_targ, logp, logp_old, alpha, beta, gamma)
+        record(r, q_targ, alpha, beta, y)
+        return y, grads
+
+    def exact_target_spy(r, done, q_targ, logp, kl, alpha, beta, gamma):
+        y, grads = exact_target(r, done, q_targ, logp, kl, alpha, beta, gamma)
+        record(r, q_targ, alpha, beta, y)
         return y, grads
 
     critic_step = agent.critic_opt.step
@@ -76,7 +88,8 @@ def trace(config, out_dir):
                      info["kl_exact"]])
         return info
 
-    dist.sample, dist.log_prob_from_u, losses.critic_target = sample_spy, old_spy, target_spy
+    dist.sample, dist.log_prob_from_u = sample_spy, old_spy
+    losses.critic_target, losses.critic_target_exact_kl = target_spy, exact_target_spy
     agent.critic_opt.step, agent.update = critic_step_spy, update_spy
     try:
         trainer.run(progress=False)
@@ -84,8 +97,8 @@ def trace(config, out_dir):
     except TrainingError as exc:
         ended = str(exc)
     finally:
-        dist.sample, dist.log_prob_from_u, losses.critic_target = (sample, log_prob_from_u,
-                                                                   critic_target)
+        dist.sample, dist.log_prob_from_u = sample, log_prob_from_u
+        losses.critic_target, losses.critic_target_exact_kl = critic_target, exact_target
     return np.array(rows, dtype=np.float64), ended
 
 
