@@ -34,6 +34,7 @@ EXPECTED_FIGURES = {
                               "06_plot_runs_diagnostics.png", "06_trust_region.png"],
     "07_paper_vs_published_code": ["07_old_logp_estimators.png", "07_actor_gradients.png",
                                    "07_dual_schemes.png", "07_short_run.png"],
+    "08_why_the_paper_diverges": ["08_cascade.png", "08_dual_step.png"],
 }
 RESULTS_FIGURES = ["06_results_curve.png", "06_results_diagnostics.png"]
 SKIP_MESSAGE = "No committed results under"
