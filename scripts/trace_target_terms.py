@@ -2,6 +2,13 @@
 terms of Eq. 41's critic target and what follows them.
 
     python scripts/trace_target_terms.py OUT.npz SEED STEPS [--flag value ...]
+    python scripts/trace_target_terms.py export TRACE.npz PREFIX FIRST LAST
+
+``export`` writes ``PREFIX_spike.csv`` (every update from FIRST to LAST) and
+``PREFIX_blocks.csv`` (each block of 50 updates: the largest of the ``_max`` columns, the
+critic loss and its gradient norm, the smallest of the ``_min`` columns, the mean of the
+rest); ``results/stage1/trace_paper_seed0_*.csv`` are ``export … 24380 24460`` of a replay
+of seed 0 to step 25,500.
 
 Extra flags are ``teac-np train`` config fields (``--target-kl exact``). Per update it
 records the batch statistics of r, Q_tar, −(α+β) log π_θ(a'|s'), +α log π_θ̂(a'|s'), the
@@ -15,6 +22,7 @@ calls (``losses.critic_target``, ``distributions.sample``,
 
 from __future__ import annotations
 
+import csv
 import sys
 import tempfile
 
@@ -102,7 +110,40 @@ def trace(config, out_dir):
     return np.array(rows, dtype=np.float64), ended
 
 
+def _write_csv(path, table):
+    with open(path, "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(COLUMNS)
+        for row in table:
+            writer.writerow([int(v) if c in ("step", "update") else f"{v:.6g}"
+                             for c, v in zip(COLUMNS, row, strict=True)])
+
+
+def export(trace_path, prefix, first, last, block=50):
+    table = np.load(trace_path)["table"]
+    update = table[:, COLUMNS.index("update")]
+    _write_csv(f"{prefix}_spike.csv", table[(update >= first) & (update <= last)])
+    rows = []
+    for start in range(0, len(table) - block + 1, block):
+        chunk, row = table[start:start + block], []
+        for i, name in enumerate(COLUMNS):
+            if name in ("step", "update"):
+                row.append(chunk[-1, i])
+            elif name.endswith("_min"):
+                row.append(chunk[:, i].min())
+            elif name.endswith(("_max", "absmax")) or name in ("critic_loss", "critic_grad_norm",
+                                                                "kl_exact"):
+                row.append(chunk[:, i].max())
+            else:
+                row.append(chunk[:, i].mean())
+        rows.append(row)
+    _write_csv(f"{prefix}_blocks.csv", rows)
+
+
 def main(argv):
+    if argv[:1] == ["export"]:
+        _, trace_path, prefix, first, last = argv
+        return export(trace_path, prefix, int(first), int(last))
     out, seed, steps, *flags = argv
     args = build_parser().parse_args(["train", "--out", "unused", "--seed", seed, "--steps",
                                       steps, *flags])
