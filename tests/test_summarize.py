@@ -62,7 +62,8 @@ def test_summarize_groups_by_swept_value_and_reports_each_column(tmp_path):
     assert small["stopped early"] == "0" and small["env-steps/s"] == "200 (200–200)"
     stopped = rows["tau=0.5"]
     assert stopped["stopped early"] == "1" and stopped["return at 100,000"] == "—"
-    assert stopped["α or β left [1e-3, 1e3]"] == "1"
+    assert stopped["α or β left [1e-3, 1e3]"] == "1 (1 above, 0 below)"
+    assert small["α or β left [1e-3, 1e3]"] == "0 (0 above, 0 below)"
     assert stopped["last step reached"] == "44,000"
 
 
@@ -99,3 +100,16 @@ def test_readme_results_table_is_what_summarize_prints_from_the_committed_csvs()
     readme = (root / "README.md").read_text()
     for line in summarize([root / "results" / "hopper"]).splitlines():
         assert line in readme, f"README.md lacks the summarize row: {line}"
+
+
+def test_a_sweeps_runs_still_going_are_marked_and_not_counted_as_stopped(tmp_path):
+    sweep_tree(tmp_path)
+    record = {"runs": {"tau=0.5/seed=0": {"state": "running"}}}
+    (tmp_path / "sweep.json").write_text(json.dumps(record))
+    rows = {r["group"]: r for r in table_rows(summarize([tmp_path], by=["tau"]))}
+    assert rows["tau=0.5"]["stopped early"] == "0"
+    assert rows["tau=0.5"]["last step reached"] == "44,000 (going)"
+    record["runs"]["tau=0.5/seed=0"]["state"] = "failed"
+    (tmp_path / "sweep.json").write_text(json.dumps(record))
+    rows = {r["group"]: r for r in table_rows(summarize([tmp_path], by=["tau"]))}
+    assert rows["tau=0.5"]["stopped early"] == "1"

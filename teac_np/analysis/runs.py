@@ -87,6 +87,21 @@ def swept_values(run_dir):
     return values
 
 
+def sweep_state(run_dir):
+    """The run's state in the ``sweep.json`` of the sweep holding it, or None."""
+    run_dir = Path(run_dir).resolve()
+    for parent in run_dir.parents:
+        record = parent / "sweep.json"
+        if record.is_file():
+            try:
+                runs = json.loads(record.read_text()).get("runs", {})
+                entry = runs.get(run_dir.relative_to(parent).as_posix(), {})
+            except (OSError, ValueError, AttributeError):
+                return None
+            return entry.get("state") if isinstance(entry, dict) else None
+    return None
+
+
 def run_labels(configs):
     """Each run's group: its variant, plus every setting in which runs of that variant differ
     (seeds, step budgets and thread counts aside), e.g. ``teac, dual_optimizer=sgd`` and

@@ -3,15 +3,16 @@
 Columns: seeds; the evaluation return at the last evaluation at or before 50k and 100k
 steps (mean and min–max over seeds); the mean over seeds of each run's evaluations
 averaged over 80k–100k (a run counts only if it has every evaluation in that window);
-runs that stopped early; runs whose learned α or β left [1e-3, 1e3]; env-steps/s; the last
-step each run reached.
+runs that stopped early (a sweep's runs still to be resumed are marked "going" and not
+counted); runs whose learned α or β left [1e-3, 1e3]; env-steps/s; the last step each run
+reached.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from teac_np.analysis.runs import aligned, find_runs, group_runs
+from teac_np.analysis.runs import aligned, find_runs, group_runs, sweep_state
 
 MARKS = (50_000, 100_000)
 WINDOW = (80_000, 100_000)
@@ -39,17 +40,20 @@ def window_means(steps, values, window=WINDOW):
 
 
 def duals_left_range(runs, low=DUAL_RANGE[0], high=DUAL_RANGE[1]):
-    """How many runs had a *learned* dual (α or β) outside [low, high] at some evaluation."""
-    count = 0
+    """How many runs had a *learned* dual (α or β) outside [low, high] at some evaluation:
+    ``(any, above high, below low)``. Below is often a projection onto 0 (Eq. 49) of a
+    constraint that is slack, above a blow-up."""
+    above = below = either = 0
     for _, prog, config in runs:
+        hi = lo = False
         for name, learned in (("alpha", "learn_alpha"), ("beta", "learn_beta")):
             values = prog.get(name)
             if config.get(learned, True) and values is not None and values.size:
                 finite = values[np.isfinite(values)]
-                if finite.size and (finite.min() < low or finite.max() > high):
-                    count += 1
-                    break
-    return count
+                hi |= bool(finite.size and finite.max() > high)
+                lo |= bool(finite.size and finite.min() < low)
+        above, below, either = above + hi, below + lo, either + (hi or lo)
+    return either, above, below
 
 
 def row(label, runs, marks):
@@ -60,15 +64,24 @@ def row(label, runs, marks):
         cells.append(describe(values[:, where[0]]) if len(where) else "—")
     cells.append(describe(window_means(steps, values)))
     last = [int(prog["step"][-1]) for _, prog, _ in runs]
-    budgets = [int(config.get("total_steps", last_step)) for (_, _, config), last_step
-               in zip(runs, last, strict=True)]
-    cells.append(str(sum(s < b for s, b in zip(last, budgets, strict=True))))
-    cells.append(str(duals_left_range(runs)))
+    going = [_in_progress(run, prog, config) for run, prog, config in runs]
+    cells.append(str(sum(s < int(config.get("total_steps", s)) and not g for s, g, (_, _, config)
+                         in zip(last, going, runs, strict=True))))
+    either, above, below = duals_left_range(runs)
+    cells.append(f"{either} ({above} above, {below} below)")
     rates = [prog["step"][-1] / prog["wall_time"][-1] for _, prog, _ in runs
              if prog["wall_time"][-1] > 0]
     cells.append(describe(rates))
-    cells.append(", ".join(f"{s:,}" for s in last))
+    cells.append(", ".join(f"{s:,}" + (" (going)" if g else "") for s, g in
+                           zip(last, going, strict=True)))
     return "| " + " | ".join(cells) + " |"
+
+
+def _in_progress(run, prog, config):
+    """A sweep's run that has not reached its steps and has not failed: still to come."""
+    state = sweep_state(run)
+    return state in ("pending", "running", "stopped") and \
+        prog["step"][-1] < config.get("total_steps", 0)
 
 
 def summarize(paths, by=None):
