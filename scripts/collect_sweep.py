@@ -1,0 +1,37 @@
+"""Copy a sweep's results, not its checkpoints, into the repository.
+
+    python scripts/collect_sweep.py SWEEP_DIR DEST_DIR
+
+Copies ``sweep.json`` and, of every finished or failed run, ``config.json`` and
+``progress.csv`` (the files that are committed; checkpoints and replay buffers never are).
+Runs still pending, running or stopped are left for a later copy.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+from pathlib import Path
+
+
+def collect(sweep_dir, dest):
+    sweep_dir, dest = Path(sweep_dir), Path(dest)
+    record = json.loads((sweep_dir / "sweep.json").read_text())
+    dest.mkdir(parents=True, exist_ok=True)
+    shutil.copy2(sweep_dir / "sweep.json", dest / "sweep.json")
+    copied = []
+    for name, entry in record["runs"].items():
+        if entry.get("state") not in ("finished", "failed"):
+            continue
+        (dest / name).mkdir(parents=True, exist_ok=True)
+        for file in ("config.json", "progress.csv"):
+            if (sweep_dir / name / file).exists():
+                shutil.copy2(sweep_dir / name / file, dest / name / file)
+        copied.append(f"{name} ({entry['state']})")
+    return copied
+
+
+if __name__ == "__main__":
+    for line in collect(*sys.argv[1:3]):
+        print(line)
