@@ -9,7 +9,7 @@ from pathlib import Path
 
 TINY_BASE = """
 [base]
-env = "Hopper-v5"
+env = "{env}"
 total_steps = {steps}
 start_steps = 200
 update_after = 200
@@ -18,8 +18,8 @@ eval_every = 300
 eval_episodes = 1
 hidden = [16, 16]
 batch_size = 32
-buffer_size = 5000
-max_episode_steps = 200
+buffer_size = {buffer}
+max_episode_steps = {episode}
 """
 
 GRID = """
@@ -29,9 +29,14 @@ seed = [0, 1]
 """
 
 
+def tiny_spec_text(env="Hopper-v5", steps=600, buffer=5000, episode=200):
+    """The ``[base]`` table of a tiny sweep."""
+    return TINY_BASE.format(env=env, steps=steps, buffer=buffer, episode=episode)
+
+
 def write_spec(directory, steps=600, extra=GRID):
     path = Path(directory) / "spec.toml"
-    path.write_text(TINY_BASE.format(steps=steps) + extra)
+    path.write_text(tiny_spec_text(steps=steps) + extra)
     return path
 
 

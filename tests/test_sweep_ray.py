@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import pytest
+from helpers_sweep import tiny_spec_text
 
 from teac_np.training import checkpoint, sweep_ray
 from teac_np.training.sweep import SweepError, execute, run_sweep
@@ -24,24 +25,11 @@ from teac_np.training.sweep_spec import expand, load_spec
 needs_ray = pytest.mark.skipif(importlib.util.find_spec("ray") is None,
                                reason="Ray is not installed (pip install -e '.[ray]')")
 
-BASE = """[base]
-env = "{env}"
-total_steps = {steps}
-start_steps = 200
-update_after = 200
-update_every = 50
-eval_every = 300
-eval_episodes = 1
-hidden = [16, 16]
-batch_size = 32
-buffer_size = 2000
-max_episode_steps = 100
-"""
 GRID = '\n[grid]\nvariant = ["teac", "sac"]\nseed = [0, 1]\n'
 
 
 def write_spec(path, env="Pendulum-v1", steps=600, grid=GRID):
-    path.write_text(BASE.format(env=env, steps=steps) + grid)
+    path.write_text(tiny_spec_text(env=env, steps=steps, buffer=2000, episode=100) + grid)
     return path
 
 
