@@ -99,11 +99,12 @@ d_pre = d_h * (pre > 0)  # ReLU passes the gradient where pre > 0
 d_W0 = x.T @ d_pre
 d_b0 = d_pre.sum(axis=0)
 d_x_hand = d_pre @ P["W0"].T
-d_x_package, grads = net.backward(g, mlp_cache)
+d_x_package = net.input_grad(g, mlp_cache)  # ∂L/∂x
+grads = net.named(net.param_grad(g, mlp_cache))  # ∂L/∂W0, ∂L/∂b0, ... by name
 by_hand = {"W0": d_W0, "b0": d_b0, "W1": d_W1, "b1": d_b1}
 for name, value in by_hand.items():
-    print(f"d_{name}: max |by hand − net.backward| = {np.max(np.abs(value - grads[name])):.1e}")
-print(f"d_x : max |by hand − net.backward| = {np.max(np.abs(d_x_hand - d_x_package)):.1e}")
+    print(f"d_{name}: max |by hand − net.param_grad| = {np.max(np.abs(value - grads[name])):.1e}")
+print(f"d_x : max |by hand − net.input_grad| = {np.max(np.abs(d_x_hand - d_x_package)):.1e}")
 
 # %% [markdown]
 # ## One centred difference
@@ -164,7 +165,7 @@ def centred(f, array, index, h):
 
 
 smooth = nn.MLP((3, 5, 2), rng, activation="tanh", dtype=np.float64)
-_, smooth_grads = smooth.backward(g, smooth.forward(x)[1])
+smooth_grads = smooth.named(smooth.param_grad(g, smooth.forward(x)[1]))
 exact = smooth_grads["W0"][index]
 smooth32 = smooth.astype(np.float32)
 x32, g32 = x.astype(np.float32), g.astype(np.float32)
@@ -235,7 +236,7 @@ big = nn.MLP((11, 256, 256, 6), rng, activation="relu", dtype=np.float64)
 s_big = rng.standard_normal((8, 11))
 g_big = rng.standard_normal((8, 6))
 _, big_cache = big.forward(s_big)
-_, big_grads = big.backward(g_big, big_cache)
+big_grad = big.param_grad(g_big, big_cache)  # (P,), laid out as big.flat
 
 
 def big_loss():
@@ -243,8 +244,7 @@ def big_loss():
 
 
 start = time.perf_counter()
-vjp_row = gradcheck.vjp_check("mlp 256x256 d_params", big_loss, big.flat,
-                              big.flatten_grads(big_grads), rng)
+vjp_row = gradcheck.vjp_check("mlp 256x256 d_params", big_loss, big.flat, big_grad, rng)
 seconds = time.perf_counter() - start
 print(gradcheck.format_report([vjp_row]))
 print(f"{big.flat.size} parameters: the directional check took {seconds * 1e3:.1f} ms; an "

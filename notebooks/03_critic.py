@@ -126,10 +126,10 @@ print("KL exact per state        :", kl_exact)
 # %%
 q, q_cache = critic.forward(s, a)
 loss_q, g_q = losses.critic_loss(q, y)
-_, _, critic_grads = critic.backward(g_q["q"], q_cache)
+critic_grad = critic.param_grad(g_q["q"], q_cache)  # (P,), laid out as critic.flat
 print("residuals Q_φj − y:\n", q - y)
 print(f"critic loss {loss_q:.4f}; ‖∇_φ L‖ = "
-      f"{np.linalg.norm(critic.net.flatten_grads(critic_grads)):.4f}")
+      f"{np.linalg.norm(critic_grad):.4f}")
 
 # %% [markdown]
 # ## Critic steps with y fixed, then Eq. 43
@@ -145,8 +145,7 @@ for _ in range(300):
     q, q_cache = critic.forward(s, a)
     loss_q, g_q = losses.critic_loss(q, y)
     critic_losses.append(loss_q)
-    _, _, critic_grads = critic.backward(g_q["q"], q_cache)
-    opt.step(critic.net.flatten_grads(critic_grads))
+    opt.step(critic.param_grad(g_q["q"], q_cache))
 print(f"critic loss: step 0 {critic_losses[0]:.4f}, step 299 {critic_losses[-1]:.4f}")
 
 distances = [np.linalg.norm(target.flat - critic.flat)]

@@ -155,11 +155,10 @@ def actor_gradient(actor, old_actor, critic, s, xi, alpha, beta, old_term=True):
     q, q_cache = critic.forward(s, a)
     q_min, g_min = losses.min_double_q(q)
     loss, g = losses.actor_loss(logp, logp_old, q_min, alpha, beta, old_term)
-    _, d_a, _ = critic.backward(g_min["q"] * g["q"], q_cache, need_param_grads=False)
+    d_a = critic.action_grad(g_min["q"] * g["q"], q_cache)
     d_u_old = g["logp_old"][:, None] * dist.log_prob_from_u_grads(u, mu_o, ls_o)[0]
     d_mu, d_ls = dist.sample_backward(d_a, g["logp"], d_u_old, mu, ls, xi, u)
-    _, grads = actor.backward(d_mu, d_ls, cache)
-    return loss, actor.net.flatten_grads(grads)
+    return loss, actor.param_grad(d_mu, d_ls, cache)
 
 
 def paper_gradient(old_term=True, alpha=None, beta=None, s=s, xi=xi):

@@ -13,7 +13,7 @@ import pytest
 
 from teac_np.checks.gradcheck import assert_grad, check_grad, vjp_check
 from teac_np.core import distributions as dist
-from teac_np.core import nn
+from teac_np.core.workspace import Workspace
 
 F64 = np.float64
 
@@ -164,7 +164,7 @@ def test_actor_backward_log_std_clamp(safe_input):
     g_mu, g_ls = rng.standard_normal((5, 3)), rng.standard_normal((5, 3))
     mu, log_std0, cache = actor.forward(s)
     assert np.all(log_std0[:, 0] == 2.0) and np.all(log_std0[:, 1] == -20.0)
-    d_s, grads = actor.backward(g_mu, g_ls, cache)
+    d_s, grads = _actor_grads(actor, g_mu, g_ls, cache)
     assert np.all(grads["b2"][3:5] == 0.0) and np.all(grads["W2"][:, 3:5] == 0.0)
     assert np.all(g_ls[:, :2].sum(axis=0) != 0.0)  # so the zeros above are the clamp's
     np.testing.assert_allclose(grads["b2"][5], g_ls[:, 2].sum(), rtol=1e-12)
@@ -188,7 +188,14 @@ def _actor_sample_objective(actor, s, xi, g_a, g_l):
     mu, log_std, cache = actor.forward(s)
     u, _, _ = dist.sample(mu, log_std, xi)
     d_mu, d_ls = dist.sample_backward(g_a, g_l, None, mu, log_std, xi, u)
-    return f, actor.backward(d_mu, d_ls, cache)
+    return f, _actor_grads(actor, d_mu, d_ls, cache)
+
+
+def _actor_grads(actor, d_mu, d_ls, cache):
+    """d_s (through the trunk's input_grad, with the clamp mask) and the named d_params."""
+    net_cache, inside = cache
+    d_s = actor.net.input_grad(np.concatenate([d_mu, d_ls * inside], axis=-1), net_cache)
+    return d_s, actor.net.named(actor.param_grad(d_mu, d_ls, cache))
 
 
 def test_eq13_actor_backward_through_sample_and_clamp(safe_input):
@@ -215,7 +222,9 @@ def test_actor_full_size_256x256_vjp(safe_input):
     s = safe_input(actor.net, rng, (8, 11), margin=1e-5)
     xi, g_a, g_l = rng.standard_normal((8, 3)), rng.standard_normal((8, 3)), rng.standard_normal(8)
     f, (_, grads) = _actor_sample_objective(actor, s, xi, g_a, g_l)
-    flat_grad = actor.net.flatten_grads(grads)
+    flat_grad = actor.net.flat.copy()
+    for name, view in actor.net.named(flat_grad).items():
+        view[...] = grads[name]
     assert_grad(vjp_check("actor 256x256 d_params", f, actor.flat, flat_grad, rng))
     assert_grad(vjp_check("actor 256x256 d_params (2nd v)", f, actor.flat, flat_grad, rng))
 
@@ -227,19 +236,19 @@ def test_actor_cache_rows_equals_separate_forward():
     actor.params["b2"][2] += 3.0  # some rows clamp at the max: the mask is sliced too
     n = 6
     stacked = rng.standard_normal((2 * n, 5))
-    _, _, (net_cache, inside) = actor.forward(stacked)
+    _, _, cache = actor.forward(stacked)
     _, _, cache_sep = actor.forward(stacked[:n])
     g_mu, g_ls = rng.standard_normal((n, 2)), rng.standard_normal((n, 2))
-    rows = (nn.cache_rows(net_cache, 0, n), inside[:n])
-    d_s_rows, grads_rows = actor.backward(g_mu, g_ls, rows)
-    d_s_sep, grads_sep = actor.backward(g_mu, g_ls, cache_sep)
+    rows = actor.cache_rows(cache, slice(0, n))
+    d_s_rows, grads_rows = _actor_grads(actor, g_mu, g_ls, rows)
+    d_s_sep, grads_sep = _actor_grads(actor, g_mu, g_ls, cache_sep)
     np.testing.assert_allclose(d_s_rows, d_s_sep, rtol=1e-12, atol=1e-14)
     for name in actor.params:
         np.testing.assert_allclose(grads_rows[name], grads_sep[name], rtol=1e-12, atol=1e-14,
                                    err_msg=f"d_{name}")
 
 
-def test_actor_predict_and_grads_into_match_forward_backward():
+def test_actor_predict_and_workspace_match_forward():
     rng = np.random.default_rng(32)
     actor = dist.GaussianActor(5, 2, (16, 16), rng, dtype=F64)
     actor.params["b2"][2] += 3.0  # clamp some log-stds at the max
@@ -248,9 +257,14 @@ def test_actor_predict_and_grads_into_match_forward_backward():
     mu_p, log_std_p = actor.predict(s)
     np.testing.assert_allclose(mu_p, mu, rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(log_std_p, log_std, rtol=1e-12, atol=1e-14)
-    _, grads = actor.backward(g_mu, g_ls, cache)
-    flat = actor.grads_into(g_mu, g_ls, cache, np.empty_like(actor.flat))
-    np.testing.assert_allclose(flat, actor.net.flatten_grads(grads), rtol=1e-12, atol=1e-14)
+    work = Workspace()
+    for _ in range(2):
+        mu_w, log_std_w, cache_w = actor.forward(s, work)
+        np.testing.assert_array_equal(mu_w, mu)
+        np.testing.assert_array_equal(log_std_w, log_std)
+        out = np.empty_like(actor.flat)
+        assert actor.param_grad(g_mu, g_ls, cache_w, out=out, work=work) is out
+        np.testing.assert_array_equal(out, actor.param_grad(g_mu, g_ls, cache))
 
 
 def test_float32_forward_matches_float64_actor():

@@ -129,3 +129,13 @@ def test_every_test_path_cited_in_the_derivations_exists():
             if name not in names:
                 missing.append(f"{page.name}: tests/{file}::{name}")
     assert not missing, "cited tests that do not exist:\n" + "\n".join(missing)
+
+
+def test_code_symbols_are_the_running_code_not_a_copy_in_the_checks():
+    """A row cites the code that trains (the agent, the losses), never a replica of it under
+    ``teac_np.checks``; only the registry of checks (the Eq. 40-49 row) lives there."""
+    for row in table_rows():
+        for symbol in symbols_in(row["Code symbol"]):
+            if symbol.startswith("teac_np.checks."):
+                assert symbol == "teac_np.checks.loss_checks.LOSS_CHECKS", (row["Equation"],
+                                                                          symbol)

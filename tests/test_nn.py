@@ -11,6 +11,7 @@ import pytest
 
 from teac_np.checks.gradcheck import assert_grad, check_grad, vjp_check
 from teac_np.core import layers, nn
+from teac_np.core.workspace import Workspace
 
 F64 = np.float64
 
@@ -76,7 +77,8 @@ def _mlp_check(net, x, g, tag, margin_of):
     def f():
         return np.sum(net.forward(x)[0] * g)
 
-    d_x, grads = net.backward(g, net.forward(x)[1])
+    cache = net.forward(x)[1]
+    d_x, grads = net.input_grad(g, cache), net.named(net.param_grad(g, cache))
     _check_all(tag, f, {"input": x, **net.params}, {"input": d_x, **grads})
 
 
@@ -119,13 +121,12 @@ def test_twin_q_backward_d_action_and_params(safe_input):
     def f():
         return np.sum(q.forward(s, a)[0] * g)
 
-    d_s, d_a, grads = q.backward(g, q.forward(s, a)[1])
+    cache = q.forward(s, a)[1]
+    d_a, grads = q.action_grad(g, cache), q.net.named(q.param_grad(g, cache))
+    d_s = q.net.input_grad(g[..., None], cache)[:, : q.obs_dim]
     assert d_a.shape == a.shape and d_s.shape == s.shape
     _check_all("twin Q", f, {"action": a, "state": s, **q.params},
                {"action": d_a, "state": d_s, **grads})
-    _, d_a_only, none = q.backward(g, q.forward(s, a)[1], need_param_grads=False)
-    assert none is None
-    np.testing.assert_array_equal(d_a_only, d_a)
 
 
 def test_twin_q_batching_equals_two_separate_critics(safe_input):
@@ -140,13 +141,15 @@ def test_twin_q_batching_equals_two_separate_critics(safe_input):
     s, a = _safe_state_action(q, rng, 6, safe_input)
     g = rng.standard_normal((2, 6))
     q_out, cache = q.forward(s, a)
-    d_s, d_a, grads = q.backward(g, cache)
+    d_x, grads = q.net.input_grad(g[..., None], cache), q.net.named(q.param_grad(g, cache))
+    d_s, d_a = d_x[:, :obs], q.action_grad(g, cache)
     x = np.concatenate([s, a], axis=-1)
     d_x_sum = np.zeros_like(x)
     for k, c in enumerate(critics):
         out_k, cache_k = c.forward(x)
         np.testing.assert_allclose(q_out[k], out_k[:, 0], rtol=1e-12, atol=1e-14)
-        d_x_k, grads_k = c.backward(g[k][:, None], cache_k)
+        d_x_k = c.input_grad(g[k][:, None], cache_k)
+        grads_k = c.named(c.param_grad(g[k][:, None], cache_k))
         d_x_sum += d_x_k
         for name, gk in grads_k.items():
             np.testing.assert_allclose(grads[name][k].reshape(gk.shape), gk, rtol=1e-12,
@@ -166,9 +169,9 @@ def test_twin_q_full_size_256x256(safe_input):
     def f():
         return np.sum(q.forward(s, a)[0] * g)
 
-    _, d_a, grads = q.backward(g, q.forward(s, a)[1])
-    assert_grad(check_grad("twin Q 256x256 d_action", f, a, d_a))
-    assert_grad(vjp_check("twin Q 256x256 d_params", f, q.flat, q.net.flatten_grads(grads), rng))
+    cache = q.forward(s, a)[1]
+    assert_grad(check_grad("twin Q 256x256 d_action", f, a, q.action_grad(g, cache)))
+    assert_grad(vjp_check("twin Q 256x256 d_params", f, q.flat, q.param_grad(g, cache), rng))
 
 
 # --- cache_rows -------------------------------------------------------------------------
@@ -186,15 +189,14 @@ def test_cache_rows_backward_equals_separate_forward(ensemble):
     out_all, cache_all = net.forward(stacked)
     out_sep, cache_sep = net.forward(stacked[:n])
     np.testing.assert_allclose(out_all[..., :n, :], out_sep, rtol=1e-12, atol=1e-14)
-    d_x_rows, grads_rows = net.backward(g, nn.cache_rows(cache_all, 0, n))
-    d_x_sep, grads_sep = net.backward(g, cache_sep)
+    rows = nn.cache_rows(cache_all, slice(0, n))
+    d_x_rows, d_x_sep = net.input_grad(g, rows), net.input_grad(g, cache_sep)
     assert d_x_rows.shape == (n, 4)
     np.testing.assert_allclose(d_x_rows, d_x_sep, rtol=1e-12, atol=1e-14)
-    for name in net.params:
-        np.testing.assert_allclose(grads_rows[name], grads_sep[name], rtol=1e-12, atol=1e-14,
-                                   err_msg=f"d_{name}")
-    d_x_tail, _ = net.backward(g, nn.cache_rows(cache_all, n, 2 * n))
-    np.testing.assert_allclose(d_x_tail, net.backward(g, net.forward(stacked[n:])[1])[0],
+    np.testing.assert_allclose(net.param_grad(g, rows), net.param_grad(g, cache_sep),
+                               rtol=1e-12, atol=1e-14)
+    d_x_tail = net.input_grad(g, nn.cache_rows(cache_all, slice(n, 2 * n)))
+    np.testing.assert_allclose(d_x_tail, net.input_grad(g, net.forward(stacked[n:])[1]),
                                rtol=1e-12, atol=1e-14)
 
 
@@ -281,7 +283,7 @@ def test_each_layer_is_one_block_with_its_bias_as_the_last_row(ensemble):
         np.testing.assert_array_equal(block[..., :-1, :], net.params[f"W{i}"])
         np.testing.assert_array_equal(block[..., -1:, :], net.params[f"b{i}"].reshape(
             block.shape[:-2] + (1, -1)))
-    np.testing.assert_array_equal(net.flatten_grads(net.params), net.flat)
+    assert all(np.shares_memory(v, net.flat) for v in net.named(net.flat).values())
     x = rng.standard_normal((6, 3))
     out, cache = net.forward(x)
     h = x  # the same network from the layer functions, with separate bias adds
@@ -289,7 +291,7 @@ def test_each_layer_is_one_block_with_its_bias_as_the_last_row(ensemble):
         h = layers.linear_forward(h, net.params[f"W{i}"], net.params[f"b{i}"])[0]
         h = h if i == net.n_layers - 1 else layers.relu_forward(h)[0]
     np.testing.assert_allclose(out, h, rtol=1e-13, atol=1e-13)
-    for (x1, _, _), _ in cache:  # every layer's input ends in its ones column
+    for (x1, _, _, _), _ in cache:  # every layer's input ends in its ones column
         np.testing.assert_array_equal(x1[..., -1], 1.0)
 
 
@@ -310,23 +312,27 @@ def test_forward_backward_leave_inputs_and_cache_intact(activation):
     x0, g0 = x.copy(), g.copy()
     out, cache = net.forward(x)
     out0 = out.copy()
-    first = net.backward(g, cache)
-    second = net.backward(g, cache)
+    first = net.input_grad(g, cache), net.param_grad(g, cache)
+    second = net.input_grad(g, cache), net.param_grad(g, cache)
     np.testing.assert_array_equal(x, x0)
     np.testing.assert_array_equal(g, g0)
     np.testing.assert_array_equal(out, out0)
     np.testing.assert_array_equal(first[0], second[0])
-    for name in net.params:
-        np.testing.assert_array_equal(first[1][name], second[1][name])
+    np.testing.assert_array_equal(first[1], second[1])
 
 
-def test_twin_q_predict_grads_into_action_grad_match_backward():
+def test_twin_q_predict_and_workspace_match_forward():
+    """predict (no cache) and a reused Workspace give the numbers of a fresh forward."""
     rng = np.random.default_rng(15)
     q = nn.TwinQ(5, 3, (16, 16), rng, dtype=F64)
     s, a, g = rng.standard_normal((6, 5)), rng.standard_normal((6, 3)), rng.standard_normal((2, 6))
     q_out, cache = q.forward(s, a)
-    np.testing.assert_allclose(q.predict(s, a), q_out, rtol=1e-12, atol=1e-14)
-    _, d_a, grads = q.backward(g, cache)
-    flat = q.grads_into(g, cache, np.empty_like(q.flat))
-    np.testing.assert_allclose(flat, q.net.flatten_grads(grads), rtol=1e-12, atol=1e-14)
-    np.testing.assert_allclose(q.action_grad(g, cache), d_a, rtol=1e-12, atol=1e-14)
+    np.testing.assert_array_equal(q.predict(s, a), q_out)
+    work = Workspace()
+    for _ in range(2):
+        q_w, cache_w = q.forward(s, a, work)
+        np.testing.assert_array_equal(q_w, q_out)
+        out = np.empty_like(q.flat)
+        assert q.param_grad(g, cache_w, out=out, work=work) is out
+        np.testing.assert_array_equal(out, q.param_grad(g, cache))
+        np.testing.assert_array_equal(q.action_grad(g, cache_w, work), q.action_grad(g, cache))

@@ -1,11 +1,11 @@
 """Finite-difference checks of the TEAC losses and of the agent's gradient chains (float64).
 
 Each ``check_*`` takes a ``numpy.random.Generator`` and returns a list of ``CheckResult``;
-``LOSS_CHECKS`` is appended to the report of ``gradcheck_suite.run_all``. A loss partial
-is checked through a random weighting ⟨g, f(x)⟩, so every element is tested. The chain
-functions below replicate, line for line, how ``TEACAgent.update`` builds the Eq. 45 actor
-gradient (Eq. 13 with the π_θ̂ term) and the Eq. 42 critic gradient; the checks run them
-on small networks element-wise and on full-size (256x256) networks along one direction.
+``LOSS_CHECKS`` is appended to the report of ``suite.run_all``. A loss partial is checked
+through a random weighting ⟨g, f(x)⟩, so every element is tested. The chain checks run the
+agent's own Eq. 45 actor gradient (Eq. 13 with the π_θ̂ term) and Eq. 42 critic gradient,
+``TEACAgent.actor_loss_grad`` and ``critic_loss_grad``, on small networks element-wise and
+on full-size (256x256) networks along one direction.
 """
 
 from __future__ import annotations
@@ -13,9 +13,9 @@ from __future__ import annotations
 import numpy as np
 
 from teac_np.checks.gradcheck import check_grad, vjp_check
-from teac_np.core import distributions as dist
 from teac_np.core import losses
-from teac_np.core.nn import TwinQ
+from teac_np.core.agent import TEACAgent
+from teac_np.training.config import make_config
 
 F64 = np.float64
 
@@ -126,97 +126,58 @@ def check_trust_entropy_value(rng):
                        grads[k] * g) for k, x in inputs.items()]
 
 
-# --- the agent's chains, replicated ------------------------------------------------------
+# --- the agent's own chains -------------------------------------------------------------
 
 
-def actor_loss_value(actor, old_actor, critic, s, xi, alpha, beta, old_term=True):
-    """Eq. 44-45 as a function of the actor's parameters: ã = f_θ(ξ; s), θ̂ and φ fixed."""
-    mu, log_std, _ = actor.forward(s)
-    mu_old, log_std_old, _ = old_actor.forward(s)
-    u, a, logp = dist.sample(mu, log_std, xi, actor.squash)
-    logp_old = dist.log_prob_from_u(u, mu_old, log_std_old, actor.squash)
-    q_min, _ = losses.min_double_q(critic.forward(s, a)[0])
-    return losses.actor_loss(logp, logp_old, q_min, alpha, beta, old_term)[0]
-
-
-def actor_loss_grad(actor, old_actor, critic, s, xi, alpha, beta, old_term=True):
-    """Eq. 13 with the π_θ̂ term: d(Eq. 45)/dθ through ã into Q, log π_θ and log π_θ̂.
-
-    Returns the gradient dict named as ``actor.params``.
-    """
-    squash = actor.squash
-    mu, log_std, cache = actor.forward(s)
-    mu_old, log_std_old, _ = old_actor.forward(s)
-    u, a, logp = dist.sample(mu, log_std, xi, squash)
-    logp_old = dist.log_prob_from_u(u, mu_old, log_std_old, squash)
-    q, q_cache = critic.forward(s, a)
-    q_min, g_min = losses.min_double_q(q)
-    _, g = losses.actor_loss(logp, logp_old, q_min, alpha, beta, old_term)
-    _, d_a, _ = critic.backward(g_min["q"] * g["q"], q_cache, need_param_grads=False)
-    p_u_old = dist.log_prob_from_u_grads(u, mu_old, log_std_old, squash)[0]  # (N, A)
-    d_u_old = g["logp_old"][:, None] * p_u_old
-    d_mu, d_log_std = dist.sample_backward(d_a, g["logp"], d_u_old, mu, log_std, xi, u, squash)
-    return actor.backward(d_mu, d_log_std, cache)[1]
-
-
-def critic_loss_value(critic, s, a, y):
-    """Eq. 42 as a function of the critics' parameters, y fixed."""
-    return losses.critic_loss(critic.forward(s, a)[0], y)[0]
-
-
-def critic_loss_grad(critic, s, a, y):
-    """d(Eq. 42)/dφ for both critics (Eq. 9 times 2, summed over j). Dict as ``params``."""
-    q, cache = critic.forward(s, a)
-    _, g = losses.critic_loss(q, y)
-    return critic.backward(g["q"], cache)[2]
-
-
-def _actor_problem(rng, obs_dim, act_dim, hidden, n, squash=True):
-    actor = dist.GaussianActor(obs_dim, act_dim, hidden, rng, dtype=F64, squash=squash)
-    old_actor = actor.clone()
-    old_actor.flat[...] += 0.1 * rng.standard_normal(old_actor.flat.shape)  # θ̂ ≠ θ
-    critic = TwinQ(obs_dim, act_dim, hidden, rng, dtype=F64)
-    return actor, old_actor, critic, rng.standard_normal((n, obs_dim)), rng.standard_normal(
-        (n, act_dim))
+def _agent(rng, obs_dim, act_dim, hidden, squash=True):
+    """A float64 TEAC agent whose θ̂ differs from θ, so Eq. 45's π_θ̂ term has a gradient."""
+    config = make_config(dtype="float64", hidden=hidden, squash=squash)
+    agent = TEACAgent(obs_dim, act_dim, config, rng)
+    agent.old_actor.flat[...] += 0.1 * rng.standard_normal(agent.old_actor.flat.shape)
+    return agent
 
 
 def check_actor_chain(rng):
-    """The full Eq. 45 gradient w.r.t. every actor parameter, element-wise (small nets)."""
+    """The full Eq. 45 gradient (Eq. 13) w.r.t. every actor parameter, element-wise, as
+    ``TEACAgent.actor_loss_grad`` computes it with small networks."""
     out = []
     for squash in (True, False):
-        actor, old_actor, critic, s, xi = _actor_problem(rng, 3, 2, (6, 5), 5, squash)
-        grads = actor_loss_grad(actor, old_actor, critic, s, xi, 0.6, 0.3)
+        agent = _agent(rng, 3, 2, (6, 5), squash)
+        s, xi = rng.standard_normal((5, 3)), rng.standard_normal((5, 2))
+        grads = agent.actor.net.named(agent.actor_loss_grad(s, xi, 0.6, 0.3)[1].copy())
         tag = "tanh" if squash else "unsquashed"
 
-        def f(actor=actor, old_actor=old_actor, critic=critic, s=s, xi=xi):
-            return actor_loss_value(actor, old_actor, critic, s, xi, 0.6, 0.3)
+        def f(agent=agent, s=s, xi=xi):
+            return agent.actor_loss_grad(s, xi, 0.6, 0.3)[0]
 
         out += [check_grad(f"Eq. 45 actor [{tag}] d_{k}", f, p, grads[k], 1e-5)
-                for k, p in actor.params.items()]
+                for k, p in agent.actor.params.items()]
     return out
 
 
 def check_critic_chain(rng):
-    """The Eq. 42 gradient w.r.t. every parameter of both critics, element-wise."""
-    critic = TwinQ(3, 2, (6, 5), rng, dtype=F64)
+    """The Eq. 42 gradient w.r.t. every parameter of both critics, element-wise, as
+    ``TEACAgent.critic_loss_grad`` computes it."""
+    agent = _agent(rng, 3, 2, (6, 5))
     s, a, y = rng.standard_normal((5, 3)), rng.uniform(-1, 1, (5, 2)), rng.standard_normal(5)
-    grads = critic_loss_grad(critic, s, a, y)
-    return [check_grad(f"Eq. 42 critic d_{k}", lambda: critic_loss_value(critic, s, a, y), p,
-                       grads[k], 1e-5) for k, p in critic.params.items()]
+    grads = agent.critic.net.named(agent.critic_loss_grad(s, a, y)[1].copy())
+    return [check_grad(f"Eq. 42 critic d_{k}", lambda: agent.critic_loss_grad(s, a, y)[0], p,
+                       grads[k], 1e-5) for k, p in agent.critic.params.items()]
 
 
 def check_full_size_chains(rng):
     """Random-direction checks of both gradients with 256x256 networks (Hopper sizes)."""
-    actor, old_actor, critic, s, xi = _actor_problem(rng, 11, 3, (256, 256), 8)
-    g_actor = actor.net.flatten_grads(actor_loss_grad(actor, old_actor, critic, s, xi, 0.6, 0.3))
+    agent = _agent(rng, 11, 3, (256, 256))
+    s, xi = rng.standard_normal((8, 11)), rng.standard_normal((8, 3))
     a, y = rng.uniform(-1, 1, (8, 3)), rng.standard_normal(8)
-    g_critic = critic.net.flatten_grads(critic_loss_grad(critic, s, a, y))
+    g_actor = agent.actor_loss_grad(s, xi, 0.6, 0.3)[1].copy()
+    g_critic = agent.critic_loss_grad(s, a, y)[1].copy()
     return [
         vjp_check("Eq. 45 actor 256x256 d_params",
-                  lambda: actor_loss_value(actor, old_actor, critic, s, xi, 0.6, 0.3),
-                  actor.flat, g_actor, rng, 1e-5),
-        vjp_check("Eq. 42 critic 256x256 d_params", lambda: critic_loss_value(critic, s, a, y),
-                  critic.flat, g_critic, rng, 1e-5),
+                  lambda: agent.actor_loss_grad(s, xi, 0.6, 0.3)[0], agent.actor.flat, g_actor,
+                  rng, 1e-5),
+        vjp_check("Eq. 42 critic 256x256 d_params", lambda: agent.critic_loss_grad(s, a, y)[0],
+                  agent.critic.flat, g_critic, rng, 1e-5),
     ]
 
 

@@ -76,8 +76,8 @@ def check_mlp(rng):
         net = _relu_safe_mlp((4, 6, 5, 3), rng, activation=act)
         x = _safe_input(net, rng, 5, 4)
         g = rng.standard_normal((5, 3))
-        y, cache = net.forward(x)
-        d_x, grads = net.backward(g, cache)
+        _, cache = net.forward(x)
+        d_x, grads = net.input_grad(g, cache), net.named(net.param_grad(g, cache))
 
         def f(net=net, x=x, g=g):
             return np.sum(net.forward(x)[0] * g)
@@ -96,7 +96,7 @@ def check_twin_q(rng):
     s, a = x[:, :5].copy(), x[:, 5:].copy()
     g = rng.standard_normal((2, 4))
     _, cache = q.forward(s, a)
-    _, d_a, grads = q.backward(g, cache)
+    d_a, grads = q.action_grad(g, cache), q.net.named(q.param_grad(g, cache))
 
     def f():
         return np.sum(q.forward(s, a)[0] * g)
@@ -177,9 +177,8 @@ def check_actor_full_size(rng):
     mu, ls, cache = actor.forward(s)
     u, _, _ = dist.sample(mu, ls, xi)
     d_mu, d_ls = dist.sample_backward(g_a, np.ones(8), None, mu, ls, xi, u)
-    _, grads = actor.backward(d_mu, d_ls, cache)
-    return [vjp_check("actor 256x256 d_params", f, actor.flat, actor.net.flatten_grads(grads),
-                      rng)]
+    return [vjp_check("actor 256x256 d_params", f, actor.flat,
+                      actor.param_grad(d_mu, d_ls, cache), rng)]
 
 
 FOUNDATION_CHECKS = [check_linear, check_activations, check_mlp, check_twin_q,

@@ -8,17 +8,51 @@ between the critic target (Eq. 41) and the actor loss (Eq. 45).
 
 from __future__ import annotations
 
-from types import SimpleNamespace
+from dataclasses import dataclass
 
 import numpy as np
 
 from teac_np.core import distributions as dist
 from teac_np.core import losses
 from teac_np.core.distributions import GaussianActor
-from teac_np.core.nn import TwinQ, cache_rows
+from teac_np.core.nn import TwinQ
 from teac_np.core.optim import Adam, polyak_update
 from teac_np.core.workspace import Workspace
 from teac_np.training.checkpoint import FORMAT, FORMAT_1
+
+
+@dataclass
+class PolicyHalf:
+    """π_θ and π_θ̂ on one half of the stacked batch [s; s']: the states s (Eq. 44-48) or
+    the next states s' (Eq. 41). Arrays (N, A) unless noted; views, nothing is copied."""
+
+    xi: np.ndarray
+    """the noise ξ ~ N(0, I) of the reparameterised sample"""
+    mu: np.ndarray
+    """μ_θ, the mean of π_θ before the tanh"""
+    log_std: np.ndarray
+    """ℓ_θ = log σ_θ, clamped"""
+    u: np.ndarray
+    """the pre-tanh sample u = μ + σ ξ"""
+    a: np.ndarray
+    """the action tanh(u): ã at s, a' at s'"""
+    logp: np.ndarray
+    """log π_θ(a|·), (N,)"""
+    mu_old: np.ndarray
+    """μ_θ̂, the old policy's mean"""
+    log_std_old: np.ndarray
+    """ℓ_θ̂, the old policy's log-std"""
+    logp_old: np.ndarray
+    """log π_θ̂ at the same a (the paper), or at its own sample (published code), (N,)"""
+    p_u_old: np.ndarray | None
+    """∂ log π_θ̂(a|·) / ∂u when Eq. 45's π_θ̂ term takes gradient, else None"""
+    cache: tuple | None
+    """the actor's cache of these rows, for Eq. 13 (None at s': no gradient flows there)"""
+
+
+def _rows(arrays, rows):
+    """The rows ``rows`` (a slice) of every array of a dict (None stays None)."""
+    return {k: None if v is None else v[rows] for k, v in arrays.items()}
 
 
 class TEACAgent:
@@ -76,63 +110,73 @@ class TEACAgent:
             xi = self.rng.standard_normal((2 * s.shape[0], self.act_dim))
             xi = xi.astype(self.actor.flat.dtype)
         alpha, beta = self.alpha, self.beta  # the values of this step, before Eq. 49
-        pol = self._policies(s, s2, xi, xi_old)
-        y = self._critic_target(r, s2, d, pol, alpha, beta)
+        at_s, at_s2 = self._policies(s, s2, xi, xi_old)
+        y = self._critic_target(r, s2, d, at_s2, alpha, beta)
         loss_q = self._critic_step(s, a, y)
-        loss_pi, q_pi_min = self._actor_loss_grad(s, pol, alpha, beta)
+        loss_pi, q_pi_min = self._actor_loss_grad(s, at_s, alpha, beta)
         self._actor_step()
         return {"critic_loss": loss_q, "actor_loss": loss_pi,
-                **self._duals(pol, q_pi_min, alpha, beta)}
+                **self._duals(at_s, q_pi_min, alpha, beta)}
 
     def _policies(self, s, s2, xi, xi_old):
-        """π_θ and π_θ̂ on [s; s'] (rows :N are s, rows N: are s'), sampled with noise ξ."""
+        """π_θ and π_θ̂ on s and on s', sampled with noise ξ: ``(at_s, at_s2)``, two
+        :class:`PolicyHalf`. One stacked call on [s; s'] serves both halves (neither policy
+        changes between Eq. 41 and Eq. 45; performance.md, "One call on [s; s']")."""
         n, squash = s.shape[0], self.config.squash
         states = np.concatenate([s, s2], axis=0)  # (2N, obs_dim)
-        mu, log_std, cache = self.actor.forward_in(states, self._work["actor"])  # (2N, A)
+        mu, log_std, cache = self.actor.forward(states, self._work["actor"])  # (2N, A)
         mu_old, log_std_old = self.old_actor.predict(states, self._work["old_actor"])
-        u, a_pi, logp = dist.sample(mu, log_std, xi, squash)  # ã (rows :N) and a' (rows N:)
+        u, a, logp = dist.sample(mu, log_std, xi, squash)  # ã (rows :N) and a' (rows N:)
         logp_old, p_u_old = self._old_log_prob(u, mu_old, log_std_old, xi_old)
-        return SimpleNamespace(n=n, xi=xi, mu=mu, log_std=log_std, cache=cache, mu_old=mu_old,
-                               log_std_old=log_std_old, u=u, a_pi=a_pi, logp=logp,
-                               logp_old=logp_old, p_u_old=p_u_old)
+        both = {"xi": xi, "mu": mu, "log_std": log_std, "u": u, "a": a, "logp": logp,
+                "mu_old": mu_old, "log_std_old": log_std_old, "logp_old": logp_old,
+                "p_u_old": p_u_old}
+        first, second = slice(0, n), slice(n, 2 * n)
+        at_s = PolicyHalf(**_rows(both, first), cache=self.actor.cache_rows(cache, first))
+        return at_s, PolicyHalf(**_rows(both, second), cache=None)
 
-    def _critic_target(self, r, s2, d, pol, alpha, beta):
+    def _critic_target(self, r, s2, d, at_s2, alpha, beta):
         """Eq. 40, 41: y with a' ~ π_θ(·|s') and log π_θ̂ at the same a'. (N,)"""
-        n = pol.n
-        q_targ = self.critic_target.predict(s2, pol.a_pi[n:], self._work["target"])  # (2, N)
+        q_targ = self.critic_target.predict(s2, at_s2.a, self._work["target"])  # (2, N)
         q_targ_min, _ = losses.min_double_q(q_targ)
-        y, _ = losses.critic_target(r, d, q_targ_min, pol.logp[n:], pol.logp_old[n:], alpha,
-                                    beta, self.config.gamma)
+        y, _ = losses.critic_target(r, d, q_targ_min, logp=at_s2.logp, logp_old=at_s2.logp_old,
+                                    alpha=alpha, beta=beta, gamma=self.config.gamma)
         return y
 
     def _critic_step(self, s, a, y):
         """Eq. 42, 43: one Adam step of the critics on the replay actions, then polyak."""
-        q, cache = self.critic.forward_in(s, a, self._work["critic"])  # (2, N)
-        loss_q, g_q = losses.critic_loss(q, y)
-        self.critic.grads_into(g_q["q"], cache, self._critic_grad, self._work["backward"])
+        loss_q = self._critic_loss_grad(s, a, y)
         self.critic_opt.step(self._critic_grad)
         polyak_update(self.critic_target.flat, self.critic.flat, self.config.kappa)
         return loss_q
 
-    def _actor_loss_grad(self, s, pol, alpha, beta):
+    def _critic_loss_grad(self, s, a, y):
+        """Eq. 42 and its gradient in φ (Eq. 9, both critics), written into the critics'
+        gradient buffer. Returns the loss."""
+        q, cache = self.critic.forward(s, a, self._work["critic"])  # (2, N)
+        loss_q, g_q = losses.critic_loss(q, y)
+        self.critic.param_grad(g_q["q"], cache, out=self._critic_grad,
+                               work=self._work["backward"])
+        return loss_q
+
+    def _actor_loss_grad(self, s, at_s, alpha, beta):
         """Eq. 44, 45 at ã = f_θ(ξ; s) with the updated critics; Eq. 13 into the gradient.
 
         The gradient flows through ã into Q, into log π_θ and into log π_θ̂; it is written
         into the actor's gradient buffer. Returns ``(loss, min Q(s, ã) (N,))``.
         """
-        cfg, n = self.config, pol.n
-        q_pi, cache = self.critic.forward_in(s, pol.a_pi[:n], self._work["critic_pi"])
+        cfg, pi = self.config, at_s
+        q_pi, cache = self.critic.forward(s, pi.a, self._work["critic_pi"])  # (2, N)
         q_pi_min, g_min = losses.min_double_q(q_pi)
-        lp, lp_old = pol.logp[:n], pol.logp_old[:n]
-        loss_pi, g_pi = losses.actor_loss(lp, lp_old, q_pi_min, alpha, beta, cfg.actor_old_term)
+        loss_pi, g_pi = losses.actor_loss(pi.logp, pi.logp_old, q_pi_min, alpha, beta,
+                                          old_term=cfg.actor_old_term)
         d_a = self.critic.action_grad(g_min["q"] * g_pi["q"], cache, self._work["backward"])
-        d_u_old = None if pol.p_u_old is None else g_pi["logp_old"][:, None] * pol.p_u_old[:n]
-        d_mu, d_log_std = dist.sample_backward(d_a, g_pi["logp"], d_u_old, pol.mu[:n],
-                                               pol.log_std[:n], pol.xi[:n], pol.u[:n],
-                                               cfg.squash)
-        rows_cache = (cache_rows(pol.cache[0], 0, n), pol.cache[1][:n])
-        self.actor.grads_into(d_mu, d_log_std, rows_cache, self._actor_grad,
-                              self._work["backward"])
+        d_u_old = None if pi.p_u_old is None else g_pi["logp_old"][:, None] * pi.p_u_old
+        d_mu, d_log_std = dist.sample_backward(d_a, g_pi["logp"], d_u_old, mu=pi.mu,
+                                               log_std=pi.log_std, xi=pi.xi, u=pi.u,
+                                               squash=cfg.squash)
+        self.actor.param_grad(d_mu, d_log_std, pi.cache, out=self._actor_grad,
+                              work=self._work["backward"])
         return loss_pi, q_pi_min
 
     def _actor_step(self):
@@ -141,26 +185,39 @@ class TEACAgent:
             self.old_actor.net.copy_from(self.actor.net)
         self.actor_opt.step(self._actor_grad)
 
-    def _duals(self, pol, q_pi_min, alpha, beta):
+    def _duals(self, at_s, q_pi_min, alpha, beta):
         """Eq. 47-49 from the log-probabilities of this batch; the logged diagnostics."""
-        cfg, n = self.config, pol.n
-        lp, lp_old = pol.logp[:n], pol.logp_old[:n]
-        entropy = -losses.mean(lp)
-        eta = self._eta(entropy, pol.mu_old[:n], pol.log_std_old[:n], pol.xi[:n])
-        _, grad_alpha = losses.alpha_loss(alpha, lp, lp_old, cfg.tau)
-        _, grad_beta = losses.beta_loss(beta, lp, eta)
+        cfg, pi = self.config, at_s
+        entropy = -losses.mean(pi.logp)
+        eta = self._eta(entropy, pi.mu_old, pi.log_std_old, pi.xi)
+        _, grad_alpha = losses.alpha_loss(alpha, pi.logp, pi.logp_old, cfg.tau)
+        _, grad_beta = losses.beta_loss(beta, pi.logp, eta)
         if cfg.learn_alpha:
             self.alpha = self._dual_update("alpha", alpha, grad_alpha, cfg.lr_alpha)
         if cfg.learn_beta:
             self.beta = self._dual_update("beta", beta, grad_beta, cfg.lr_beta)
         self.n_updates += 1
-        g_value, _ = losses.dual_function(alpha, beta, cfg.tau, eta, q_pi_min, lp, lp_old)
-        kl_exact = dist.gaussian_kl(pol.mu[:n], pol.log_std[:n], pol.mu_old[:n],
-                                    pol.log_std_old[:n])
-        v, _ = losses.trust_entropy_value(q_pi_min, lp, lp_old, alpha, beta)  # Eq. 7
+        g_value, _ = losses.dual_function(alpha, beta, cfg.tau, eta, q_pi_min, pi.logp,
+                                          pi.logp_old)
+        kl_exact = dist.gaussian_kl(pi.mu, pi.log_std, pi.mu_old, pi.log_std_old)
+        v, _ = losses.trust_entropy_value(q_pi_min, pi.logp, pi.logp_old, alpha, beta)  # Eq. 7
         return {"alpha": alpha, "beta": beta, "kl_estimate": -grad_alpha + cfg.tau,
                 "kl_exact": losses.mean(kl_exact), "entropy": entropy, "eta": eta,
                 "q_mean": losses.mean(q_pi_min), "v_mean": losses.mean(v), "dual_g": g_value}
+
+    # --- the two gradient chains alone (the finite-difference checks run these) ----------
+
+    def actor_loss_grad(self, s, xi, alpha, beta):
+        """Eq. 45 at the states s (N, obs_dim) with noise ξ (N, A), and its gradient (Eq. 13)
+        by the phases ``update`` runs, the critics, θ̂ and the duals held: ``(loss, (P,))``.
+        The gradient is the agent's own buffer, overwritten by the next call."""
+        at_s, _ = self._policies(s, s, np.concatenate([xi, xi]), None)
+        return self._actor_loss_grad(s, at_s, alpha, beta)[0], self._actor_grad
+
+    def critic_loss_grad(self, s, a, y):
+        """Eq. 42 and its gradient in φ as ``update`` computes them: ``(loss, (P,))``, the
+        gradient the agent's own buffer."""
+        return self._critic_loss_grad(s, a, y), self._critic_grad
 
     def _old_log_prob(self, u, mu_old, log_std_old, xi_old):
         """log π_θ̂ at the current actions (paper), or at its own sample (published code).

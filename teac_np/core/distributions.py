@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from teac_np.core.nn import MLP
+from teac_np.core.nn import MLP, Wrapper, cache_rows
 from teac_np.core.workspace import FRESH, ones
 
 LOG_2PI = float(np.log(2.0 * np.pi))
@@ -142,14 +142,14 @@ def gaussian_entropy(log_std):
     return np.sum(log_std, axis=-1) + 0.5 * (LOG_2PI + 1.0) * log_std.shape[-1]
 
 
-class GaussianActor:
+class GaussianActor(Wrapper):
     """π_θ(·|s): an MLP trunk with a mean head and a log-std head.
 
     The two heads are one final Linear of width 2A (mean first, then log-std); this is the
     same function, and the same PyTorch-style initialisation, as two separate heads.
     The log-std is clamped to [log_std_min, log_std_max] (default [−20, 2], as in the
     published code). A clamp has zero derivative where it is active, so a head output
-    outside the range receives no gradient: ``backward`` multiplies by that mask.
+    outside the range receives no gradient: :meth:`param_grad` multiplies by that mask.
     """
 
     def __init__(
@@ -168,21 +168,12 @@ class GaussianActor:
         self.squash = bool(squash)
         self.net = MLP((self.obs_dim, *hidden, 2 * self.act_dim), rng, "relu", dtype=dtype)
 
-    @property
-    def params(self):
-        return self.net.params
+    def forward(self, s, work=FRESH):
+        """s: (B, obs_dim) -> μ: (B, A), ℓ: (B, A) (clamped), and the cache.
 
-    @property
-    def flat(self):
-        return self.net.flat
-
-    def forward(self, s):
-        """s: (B, obs_dim) -> μ: (B, A), ℓ: (B, A) (clamped), cache."""
-        return self.forward_in(s, FRESH)
-
-    def forward_in(self, s, work):
-        """:meth:`forward` with the trunk's hidden activations kept in ``work``."""
-        out, net_cache = self.net.forward_in(s, work)  # (B, 2A)
+        ``work`` keeps the trunk's hidden activations (see :meth:`MLP.forward`).
+        """
+        out, net_cache = self.net.forward(s, work)  # (B, 2A)
         mu = out[:, : self.act_dim]
         raw = out[:, self.act_dim :]
         log_std = self._clamp(raw)
@@ -196,34 +187,18 @@ class GaussianActor:
         return mu, self._clamp(out[:, self.act_dim :])
 
     def _clamp(self, raw):
-        """np.clip(raw, log_std_min, log_std_max) as two ufuncs (a third of clip's call cost)."""
+        """ℓ = min(max(raw, ℓ_min), ℓ_max), which is np.clip (performance.md, "Two ufuncs")."""
         return np.minimum(np.maximum(raw, self.log_std_min), self.log_std_max)
 
-    def backward(self, d_mu, d_log_std, cache, need_param_grads=True):
-        """Gradients of μ and ℓ back to the parameters: returns ``(d_s, grads)``."""
+    def param_grad(self, d_mu, d_log_std, cache, out=None, work=FRESH):
+        """d_mu, d_log_std: (B, A), the gradients of μ and ℓ. The parameters' gradient (P,),
+        laid out as ``flat`` (written into ``out`` if given)."""
         net_cache, inside = cache
         d_out = np.concatenate([d_mu, d_log_std * inside], axis=-1)  # (B, 2A)
-        return self.net.backward(d_out, net_cache, need_param_grads)
+        return self.net.param_grad(d_out, net_cache, out, work)
 
-    def grads_into(self, d_mu, d_log_std, cache, grad, work=FRESH):
-        """The parameter gradients of :meth:`backward`, written into ``grad`` (flat layout)."""
+    @staticmethod
+    def cache_rows(cache, rows):
+        """A cache of :meth:`forward` restricted to the batch rows ``rows`` (a slice): views."""
         net_cache, inside = cache
-        d_out = np.concatenate([d_mu, d_log_std * inside], axis=-1)  # (B, 2A)
-        self.net.backward_into(d_out, net_cache, grad, None, work)
-        return grad
-
-    def deterministic(self, s):
-        """The deterministic action tanh(μ(s)) (μ itself when unsquashed)."""
-        mu, _, _ = self.forward(s)
-        return np.tanh(mu) if self.squash else mu
-
-    def clone(self):
-        new = GaussianActor.__new__(GaussianActor)
-        new.__dict__.update(self.__dict__)
-        new.net = self.net.clone()
-        return new
-
-    def astype(self, dtype):
-        new = self.clone()
-        new.net = self.net.astype(dtype)
-        return new
+        return cache_rows(net_cache, rows), inside[rows]

@@ -1,39 +1,30 @@
-"""Multilayer perceptrons and the twin critics, with explicit backward passes.
+"""Multilayer perceptrons and the twin critics, composed from the layers of ``core.layers``.
 
-As for the layers of ``teac_np.core.layers``, every forward returns ``(output, cache)`` and
-every backward takes ``(d_output, cache)``: the cache is *returned*, never stored, because
-one TEAC update runs the same critic on replay actions and on policy actions, and needs the
-critic's gradient with respect to its input action without its parameter gradients.
+An MLP is ``Linear -> act -> ... -> Linear``; :meth:`MLP.forward` calls
+``layers.linear_forward`` and the activation's forward per layer and returns
+``(output, cache)``, and the backward passes walk the same calls in reverse. The cache is
+*returned*, never stored, because one TEAC update runs the same critic on replay actions
+(Eq. 42, parameter gradients) and on policy actions (Eq. 44-45, only the action gradient).
 
 Shapes: ``B`` batch, ``I`` input width, ``O`` output width, ``K`` members of an ensemble
-(twin critics are an ensemble of ``K = 2`` networks that share their input).
-
-The layer functions are pure and written for reading. The MLP methods do their arithmetic
-faster: they overwrite only arrays they allocated (ReLU in place, gradients written
-straight into a flat buffer), add a hidden layer's bias as the weight row of a
-column of ones (``derivations/mlp_backprop.md``), skip what the caller does not need, and,
-given a :class:`teac_np.core.workspace.Workspace`, reuse its arrays instead of allocating new ones.
+(twin critics are an ensemble of ``K = 2`` networks that share their input), ``P`` the
+number of parameters. The layer inputs are carried as ``[x, 1]`` and each layer's ``W, b``
+as one block ``[W; b]`` (``derivations/mlp_backprop.md``); a ``Workspace`` argument keeps
+the activations in reused arrays (``derivations/performance.md``).
 """
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 
+from teac_np.core import layers
 from teac_np.core.layers import ACTIVATIONS
 from teac_np.core.workspace import FRESH, ones
 
-# --- hot-path helpers -------------------------------------------------------------------
 
-
-def _relu_into(h, work, key):
-    """ReLU in place on ``h``, an array the caller allocated; returns the cache, the mask as
-    0/1 in h's type (float-by-float products run twice as fast here as float-by-bool)."""
-    mask = np.greater(h, 0, out=work.get(key, h.shape, h.dtype))
-    h *= mask  # the same numbers as h * (h > 0)
-    return mask
-
-
-def with_ones(x, work):
+def _with_ones(x, work):
     """``[x, 1]``: x (..., B, I) with a column of ones appended, in ``work``. (..., B, I + 1)"""
     out = work.get(("x1",), x.shape[:-1] + (x.shape[-1] + 1,), x.dtype)
     out[..., :-1] = x
@@ -100,109 +91,96 @@ class MLP:
             offset += block.size
         return params, blocks
 
-    def forward(self, x):
-        """x: (B, I) or (K, B, I) -> out: (B, O) or (K, B, O); and the cache."""
-        return self.forward_in(x, FRESH)
+    def forward(self, x, work=FRESH):
+        """x: (B, I) or (K, B, I) -> out: (B, O) or (K, B, O); and the cache.
+
+        ``work``: a :class:`~teac_np.core.workspace.Workspace` that keeps the hidden
+        activations (valid until its next use); the default allocates new arrays.
+        """
+        return self._forward(_with_ones(x, work), work, need_cache=True)
 
     def predict(self, x, work=FRESH):
         """The output of :meth:`forward` without a cache, for a network never differentiated."""
-        return self.forward_in(x, work, keep_cache=False)[0]
+        return self._forward(_with_ones(x, work), work, need_cache=False)[0]
 
-    def forward_in(self, x, work, keep_cache=True):
-        """:meth:`forward` with the hidden activations (and ReLU masks) kept in ``work``."""
-        return self.forward_ones(with_ones(x, work), work, keep_cache)
+    def _forward(self, x1, work, need_cache):
+        """The forward pass of an input ``[x, 1]`` that ends in a column of ones (B, I + 1).
 
-    def forward_ones(self, x1, work, keep_cache=True):
-        """:meth:`forward_in` of an input that already ends in a column of ones (B, I + 1).
-
-        Each hidden layer writes ``[h, 1]`` into one workspace array: the next layer's input
-        with its ones column, so no layer adds a bias. A cache entry is ``((x1, W, b),
-        activation cache)`` with x1 the layer's input and its ones column.
+        Hidden layer i: ``z = [h, 1] @ [W_i; b_i]``, then ``h = act(z)``, written into one
+        workspace array ``[h, 1]`` that already holds the next layer's ones column. A cache
+        entry is ``(linear cache, activation cache)``.
         """
+        act_fwd, _ = ACTIVATIONS[self.activation]
         caches, h = [], x1
-        for i, (W, b, block) in enumerate(self.layers):
-            h_in, width = h, block.shape[-1]
-            if i == self.n_layers - 1:  # the head adds its bias: a narrow matmul (width 2A
-                h = np.matmul(h_in[..., :-1], W)  # or 1) would sum it in another order
-                h += b
-                if keep_cache:
-                    caches.append(((h_in, W, b), None))
-                break
-            lead = block.shape[:-2] if block.ndim > h_in.ndim else h_in.shape[:-2]
-            h = work.get(("h", i), lead + (h_in.shape[-2], width + 1), np.result_type(h_in, block))
-            h[..., width] = 1.0
-            np.matmul(h_in, block, out=h[..., :width])
-            act_cache = None  # after the activation, h holds its output (and the ones)
-            if self.activation == "tanh":
-                act_cache = h
-                np.tanh(h[..., :width], out=h[..., :width])
-            elif keep_cache:
-                act_cache = _relu_into(h, work, ("mask", i))
-            else:
-                np.maximum(h, 0, out=h)
-            if keep_cache:
-                caches.append(((h_in, W, b), act_cache))
-        return h, caches
+        for i, (W, b, wb) in enumerate(self.layers[:-1]):
+            lead = wb.shape[:-2] if wb.ndim > h.ndim else h.shape[:-2]
+            h_next = work.get(("h", i), lead + (h.shape[-2], wb.shape[-1] + 1),
+                              np.result_type(h, wb))  # (K, B, O + 1): [h, 1]
+            h_next[..., -1] = 1.0
+            _, lin_cache = layers.linear_forward(h, W, b, out=h_next[..., :-1], wb=wb)
+            # ReLU runs on all of [z, 1] (it keeps the ones), tanh on z: in place
+            # (performance.md, "Whole arrays")
+            z = h_next if self.activation == "relu" else h_next[..., :-1]
+            mask = work.get(("mask", i), z.shape, z.dtype) if need_cache else None
+            _, act_cache = act_fwd(z, out=z, mask=mask, need_cache=need_cache)
+            caches.append((lin_cache, act_cache))
+            h = h_next
+        W, b, wb = self.layers[-1]
+        # The head adds its bias: a narrow [h, 1] @ [W; b] (width 2A or 1) would sum it in
+        # another order (performance.md, "The bias as a weight row").
+        out, lin_cache = layers.linear_forward(h, W, b, wb=wb, add_bias=True)
+        caches.append((lin_cache, None))
+        return out, (caches if need_cache else None)
 
-    def backward(self, d_out, cache, need_param_grads=True):
-        """Walk the forward lines in reverse.
+    def param_grad(self, d_out, cache, out=None, work=FRESH):
+        """The gradient of the parameters, (P,) laid out as ``flat``: written into ``out``
+        (a new array by default). d_out: (B, O) or (K, B, O), the gradient of the output."""
+        if out is None:
+            out = np.empty(self.flat.shape, np.result_type(self.flat, d_out))
+        self._backward(d_out, cache, out, None, work)
+        return out
 
-        Returns ``(d_x, grads)`` where ``grads`` is a dict of parameter gradients named as
-        ``params`` (``None`` when ``need_param_grads`` is false: the actor step only needs
-        the critic's gradient with respect to its input).
-        """
-        grad = None
-        if need_param_grads:
-            grad = np.empty(self.flat.shape, np.result_type(self.flat, d_out, cache[0][0][0]))
-        d_x = self.backward_into(d_out, cache, grad)
-        return d_x, (None if grad is None else self.layout_views(grad)[0])
+    def input_grad(self, d_out, cache, cols=None, work=FRESH):
+        """The gradient of the input's columns ``cols`` (a slice; all by default): (B, I), or
+        (B, len(cols)), summed over the members for an ensemble on a shared input. No
+        parameter gradient is computed."""
+        cols = slice(0, self.sizes[0]) if cols is None else cols
+        return self._backward(d_out, cache, None, cols, work)
 
-    def backward_into(self, d_out, cache, grad=None, input_cols=slice(None), work=FRESH):
-        """:meth:`backward` writing the parameter gradients into ``grad`` (the layout of
-        ``flat``; ``None``: not computed) and returning the gradient of the input columns
-        ``input_cols`` only (``None``: not computed, which skips the first layer's d_x).
-
-        ``d_h @ blockᵀ`` is the gradient of a hidden layer's ``[h, 1]``; its last column,
-        the ones', is never read. (``[x, 1]ᵀ @ d_h`` would give ``[d_W; d_b]`` in one matmul,
-        but sums d_b in another order than ``1ᵀ d_h``: the two are kept apart.)
-        """
+    def _backward(self, d_out, cache, grad, input_cols, work):
+        """Walk the forward lines in reverse: per layer, the activation's backward, then the
+        linear layer's (its d_W, d_b into ``grad``, unless None; the gradient of its input
+        ``[h, 1]`` into ``work``).
+        Returns the first layer's d_x of the columns ``input_cols`` (None: not computed)."""
         _, act_bwd = ACTIVATIONS[self.activation]
         views = None if grad is None else work.views(grad, self._grad_layers)
-        row = ones(d_out.shape[-2], d_out.dtype)[None, :]  # batch sums by BLAS: (1, B)
         d_h = d_out
         for i in reversed(range(self.n_layers)):
-            (x1, W, _), act_cache = cache[i]
-            if act_cache is not None and self.activation == "relu":
-                d_h *= act_cache  # never the output layer: d_h is an array of this loop
-            elif act_cache is not None:
-                d_h = act_bwd(d_h, act_cache)
-            d_h = d_h[..., : W.shape[-1]]  # (K, B, O): without the ones column's gradient
-            if views is not None:
-                d_W, d_b, _ = views[i]
-                np.matmul(x1[..., :-1].swapaxes(-1, -2), d_h, out=d_W)  # (K, I, O)
-                # d_b = Σ_batch d_h = (1, B) @ (B, O)
-                np.matmul(row, d_h, out=d_b.reshape(d_h.shape[:-2] + (1, d_b.shape[-1])))
-            if i == 0:
-                break
-            block = self.layers[i][2]
-            d_h = _d_input(d_h, block, work.get(("d", i), d_h.shape[:-1] + block.shape[-2:-1],
-                                                  np.result_type(d_h, block)))
-        if input_cols is None:
-            return None
-        d_x = _d_input(d_h, W[..., input_cols, :], None)
-        return d_x.sum(axis=0) if d_x.ndim > x1.ndim else d_x  # a shared input: Σ members
+            lin_cache, act_cache = cache[i]
+            if act_cache is not None:  # never the head: d_h is an array of this loop
+                if d_h.shape[-1] != act_cache.shape[-1]:
+                    d_h = d_h[..., : act_cache.shape[-1]]  # of [h, 1] (ReLU) or of h (tanh)
+                d_h = act_bwd(d_h, act_cache, d_h)
+                d_h = d_h[..., : lin_cache[1].shape[-1]]  # of h: the ones get no gradient
+            cols, d_x_out = input_cols, None
+            if i > 0:
+                wb = self.layers[i][2]
+                cols = slice(None)
+                d_x_out = work.get(("d", i), d_h.shape[:-1] + wb.shape[-2:-1],
+                                   np.result_type(d_h, wb))
+            d_params = (None, None) if views is None else views[i][:2]
+            d_h, _, _ = layers.linear_backward(d_h, lin_cache, views is not None, cols,
+                                               out=(d_x_out, *d_params))
+        return d_h
 
     def _grad_layers(self, flat):
         """Per layer ``(d_W_i, d_b_i, d_block_i)``: views of a gradient laid out as ``flat``."""
         return _per_layer(*self.layout_views(flat))
 
-    def flatten_grads(self, grads, out=None):
-        """A gradient dict written in the layout of ``flat``: (P,)."""
-        if out is None:
-            out = np.empty_like(self.flat)
-        for name, view in self.layout_views(out)[0].items():
-            view[...] = grads[name]
-        return out
+    def named(self, flat):
+        """The named views ``W0, b0, W1, ...`` of a flat array laid out as ``flat`` (a gradient
+        from :meth:`param_grad`, say)."""
+        return self.layout_views(flat)[0]
 
     def copy_from(self, other):
         """Set this network's parameters to another's of the same layout (θ̂ ← θ)."""
@@ -210,46 +188,33 @@ class MLP:
             raise ValueError("cannot copy parameters between networks of different layouts")
         self.flat[...] = other.flat
 
-    def clone(self):
-        """A new network with the same layout and a copy of the parameters."""
-        new = MLP.__new__(MLP)
-        new.sizes, new.activation, new.ensemble = self.sizes, self.activation, self.ensemble
-        new.dtype, new.n_layers = self.dtype, self.n_layers
-        new._bind(self.flat.copy())
+    def astype(self, dtype):
+        """A copy of this network, its parameters cast to ``dtype`` (float64 for checks)."""
+        new = copy.copy(self)
+        new.dtype = np.dtype(dtype)
+        new._bind(self.flat.astype(new.dtype))  # always a new array
         return new
 
-    def astype(self, dtype):
-        """A clone in another floating type (float64 for gradient checks)."""
-        new = self.clone()
-        new.dtype = np.dtype(dtype)
-        new._bind(self.flat.astype(dtype))
-        return new
+    def clone(self):
+        """A new network with the same layout and a copy of the parameters."""
+        return self.astype(self.dtype)
 
 
 def _per_layer(params, blocks):
     return [(params[f"W{i}"], params[f"b{i}"], block) for i, block in enumerate(blocks)]
 
 
-def _d_input(d_out, W, out):
-    """d_x = d_out @ Wᵀ. A width-1 layer (the critics' head) makes it an outer product, which
-    a broadcast multiply computes exactly, and faster than a matmul of inner size 1."""
-    W_t = W.swapaxes(-1, -2)  # (K, O, I)
-    return np.multiply(d_out, W_t, out=out) if W.shape[-1] == 1 else np.matmul(d_out, W_t, out=out)
+def cache_rows(cache, rows):
+    """An MLP cache restricted to the batch rows ``rows`` (a slice): views, nothing copied.
 
-
-def cache_rows(cache, start, stop):
-    """Restrict an MLP cache to batch rows ``start:stop``.
-
-    The actor runs once on ``s'`` and ``s`` stacked; only the ``s`` rows receive gradient,
-    so the backward pass runs on those rows alone. Views only: nothing is copied.
+    The actor runs once on ``s`` and ``s'`` stacked; only the ``s`` rows receive gradient,
+    so the backward pass runs on those rows alone.
     """
-    rows = slice(start, stop)
     out = []
-    for (x, W, b), act_cache in cache:
-        x = x[..., rows, :]
+    for (x, W, b, wb), act_cache in cache:
         if act_cache is not None:
             act_cache = act_cache[..., rows, :]
-        out.append(((x, W, b), act_cache))
+        out.append(((x[..., rows, :], W, b, wb), act_cache))
     return out
 
 
@@ -258,10 +223,32 @@ def _state_action_ones(s, a):
     return np.concatenate([s, a, ones(s.shape[0], s.dtype)[:, None]], axis=-1)
 
 
+class Wrapper:
+    """What the actor and the critics share: one :class:`MLP` ``net`` holds the parameters."""
+
+    @property
+    def params(self):
+        return self.net.params
+
+    @property
+    def flat(self):
+        return self.net.flat
+
+    def astype(self, dtype):
+        """A copy, its parameters cast to ``dtype``."""
+        new = copy.copy(self)
+        new.net = self.net.astype(dtype)
+        return new
+
+    def clone(self):
+        """A copy with its own parameters (θ̂ and φ̄ start as clones)."""
+        return self.astype(self.net.dtype)
+
+
 # --- the Q network ----------------------------------------------------------------------
 
 
-class TwinQ:
+class TwinQ(Wrapper):
     """Twin critics ``Q_φ1(s, a), Q_φ2(s, a)`` as one ensemble MLP on ``[s, a]``.
 
     Both critics always see the same input, so their weights are stacked (``K = 2``) and
@@ -273,49 +260,20 @@ class TwinQ:
         sizes = (self.obs_dim + self.act_dim, *hidden, 1)
         self.net = MLP(sizes, rng, activation="relu", ensemble=n_critics, dtype=dtype)
 
-    @property
-    def params(self):
-        return self.net.params
-
-    @property
-    def flat(self):
-        return self.net.flat
-
-    def forward(self, s, a):
-        """s: (B, obs_dim), a: (B, act_dim) -> q: (2, B), cache."""
-        return self.forward_in(s, a, FRESH)
-
-    def forward_in(self, s, a, work):
-        """:meth:`forward` with the hidden activations kept in ``work``."""
-        out, cache = self.net.forward_ones(_state_action_ones(s, a), work)  # (2, B, 1)
-        return out[..., 0], cache
+    def forward(self, s, a, work=FRESH):
+        """s: (B, obs_dim), a: (B, act_dim) -> q: (2, B), and the cache."""
+        out, cache = self.net._forward(_state_action_ones(s, a), work, need_cache=True)
+        return out[..., 0], cache  # (2, B, 1) -> (2, B)
 
     def predict(self, s, a, work=FRESH):
         """q: (2, B) as :meth:`forward` gives it, without a cache (the target critics)."""
-        return self.net.forward_ones(_state_action_ones(s, a), work, keep_cache=False)[0][..., 0]
+        return self.net._forward(_state_action_ones(s, a), work, need_cache=False)[0][..., 0]
 
-    def backward(self, d_q, cache, need_param_grads=True):
-        """d_q: (2, B). Returns ``(d_s, d_a, grads)``; d_a: (B, act_dim)."""
-        d_x, grads = self.net.backward(d_q[..., None], cache, need_param_grads)
-        return d_x[:, : self.obs_dim], d_x[:, self.obs_dim :], grads
-
-    def grads_into(self, d_q, cache, grad, work=FRESH):
-        """The parameter gradients of :meth:`backward`, written into ``grad`` (flat layout)."""
-        self.net.backward_into(d_q[..., None], cache, grad, None, work)
-        return grad
+    def param_grad(self, d_q, cache, out=None, work=FRESH):
+        """d_q: (2, B), the gradient of q. The parameters' gradient (P,), laid out as ``flat``."""
+        return self.net.param_grad(d_q[..., None], cache, out, work)
 
     def action_grad(self, d_q, cache, work=FRESH):
-        """d_a: (B, act_dim) of :meth:`backward`, without parameter gradients or d_s."""
-        return self.net.backward_into(d_q[..., None], cache, None, slice(self.obs_dim, None),
-                                      work)
-
-    def clone(self):
-        new = TwinQ.__new__(TwinQ)
-        new.obs_dim, new.act_dim = self.obs_dim, self.act_dim
-        new.net = self.net.clone()
-        return new
-
-    def astype(self, dtype):
-        new = self.clone()
-        new.net = self.net.astype(dtype)
-        return new
+        """d_q: (2, B). The gradient of the action input, d_a: (B, act_dim), summed over
+        both critics; no parameter gradient and no d_s are computed."""
+        return self.net.input_grad(d_q[..., None], cache, slice(self.obs_dim, None), work)
