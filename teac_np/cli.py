@@ -129,9 +129,9 @@ def cmd_bench(args):
 
 
 def cmd_gradcheck(args):
-    from teac_np.checks import gradcheck
+    from teac_np.checks import report
 
-    return gradcheck.main([])
+    return report.main([])
 
 
 def main(argv=None):

@@ -8,13 +8,13 @@ import sys
 import numpy as np
 import pytest
 
-from teac_np.checks import gradcheck
+from teac_np.checks import gradcheck, report
 from teac_np.checks import suite as gradcheck_suite
 from teac_np.checks.gradcheck import CheckResult, assert_grad, check_grad, vjp_check
 
 
 def test_gradcheck_report_runs_and_every_component_passes():
-    proc = subprocess.run([sys.executable, "-m", "teac_np.checks.gradcheck"], capture_output=True,
+    proc = subprocess.run([sys.executable, "-m", "teac_np.checks.report"], capture_output=True,
                           text=True, timeout=120, check=False)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     expected = [r.name for r in gradcheck_suite.run_all(seed=0)]
@@ -75,6 +75,6 @@ def test_report_exit_status_is_one_when_a_check_fails(monkeypatch, capsys):
     bad = CheckResult("broken d_W", (2, 2), 3e-2, (0, 1), 1e-6)
     good = CheckResult("fine d_b", (2,), 1e-9, (0,), 1e-6)
     monkeypatch.setattr(gradcheck_suite, "run_all", lambda seed=0: [good, bad])
-    assert gradcheck.main() == 1
+    assert report.main() == 1
     out = capsys.readouterr().out
     assert "FAIL" in out and "1 passed, 1 failed" in out

@@ -1,4 +1,4 @@
-"""Finite-difference gradient checks and a runnable report (``python -m teac_np.checks.gradcheck``).
+"""Finite-difference gradient checks: the primitives the registered checks are built from.
 
 Two checks, both in float64 with centred differences:
 
@@ -8,7 +8,8 @@ Two checks, both in float64 with centred differences:
 * vector-Jacobian along a random direction v: (f(x + hv) − f(x − hv)) / 2h against ⟨∇f, v⟩,
   two evaluations whatever the size of x (for full-size networks).
 
-A failure names the tensor, the worst index and the error.
+A failure names the tensor, the worst index and the error. The registered checks are in
+``checks.suite`` and ``checks.loss_checks``; ``python -m teac_np.checks.report`` runs them.
 """
 
 from __future__ import annotations
@@ -114,18 +115,3 @@ def format_report(results):
     lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)) for row in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
     return "\n".join(lines)
-
-
-def main(argv=None):
-    """Run every registered check and print the table; exit status 1 if any fails."""
-    from teac_np.checks.suite import run_all
-
-    results = run_all(seed=0)
-    print(format_report(results))
-    failed = [r for r in results if not r.passed]
-    print(f"\n{len(results) - len(failed)} passed, {len(failed)} failed")
-    return 1 if failed else 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

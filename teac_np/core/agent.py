@@ -18,7 +18,6 @@ from teac_np.core.distributions import GaussianActor
 from teac_np.core.nn import TwinQ
 from teac_np.core.optim import Adam, polyak_update
 from teac_np.core.workspace import Workspace
-from teac_np.training.checkpoint import FORMAT, FORMAT_1
 
 
 @dataclass
@@ -279,26 +278,9 @@ class TEACAgent:
             out[f"{key}_opt.params"] = opt.params
         return out
 
-    def upgrade_format_1(self, state):
-        """A format-1 checkpoint's state with the critics' arrays in today's layout.
-
-        Format 1 laid each critic layer out as both members' W_i, then both b_i; now each
-        member's ``[W_i; b_i]`` is one block (``MLP.layout_views``). Values are unchanged.
-        """
-        net, out = self.critic.net, dict(state)
-        for key in ("critic", "critic_target", "critic_opt.m", "critic_opt.v"):
-            old, offset = np.asarray(state[key]), 0
-            out[key] = np.empty_like(old)
-            for view in net.layout_views(out[key])[0].values():
-                view[...] = old[offset : offset + view.size].reshape(view.shape)
-                offset += view.size
-        return out
-
-    def load_state(self, state, fmt=FORMAT):
-        """Restore from :meth:`state` as checkpoint format ``fmt`` stored it (shapes are
-        checked by the checkpoint loader)."""
-        if fmt == FORMAT_1:
-            state = self.upgrade_format_1(state)
+    def load_state(self, state):
+        """Restore from :meth:`state` (shapes are checked by the checkpoint loader, and an
+        older checkpoint's layout is upgraded there: ``training.checkpoint.agent_state``)."""
         for name in ("actor", "old_actor", "critic", "critic_target"):
             getattr(self, name).flat[...] = state[name]
         self.alpha, self.beta = (float(v) for v in state["duals"])

@@ -15,14 +15,47 @@ from pathlib import Path
 
 import numpy as np
 
+from teac_np.training.config import from_dict
+
 FORMAT = "teac-np-checkpoint-2"
 # Format 1 differs only in the order of the twin critics' flat parameters (both members' W_i,
-# then both b_i); ``TEACAgent.load_state`` rearranges it.
+# then both b_i); :func:`agent_state` rearranges it.
 FORMAT_1 = "teac-np-checkpoint-1"
 
 
 class CheckpointError(ValueError):
     """A checkpoint that cannot be used: corrupt, hostile, incomplete or for another run."""
+
+
+def config_from_meta(meta, path="checkpoint", **overrides):
+    """The :class:`~teac_np.training.config.TEACConfig` a checkpoint's metadata holds, with
+    ``overrides`` applied; a :class:`CheckpointError` if it is missing or invalid."""
+    try:
+        return from_dict({**dict(meta["config"]), **overrides})
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CheckpointError(f"{path} has an invalid config: {exc}") from exc
+
+
+def agent_state(arrays, fmt, agent):
+    """The agent's arrays of a checkpoint of format ``fmt``, in today's layout (for
+    ``TEACAgent.load_state``): a format-1 file's critic arrays are rearranged."""
+    return upgrade_format_1(arrays, agent.critic.net) if fmt == FORMAT_1 else arrays
+
+
+def upgrade_format_1(state, critic_net):
+    """A format-1 checkpoint's state with the critics' arrays in today's layout.
+
+    Format 1 laid each critic layer out as both members' W_i, then both b_i; now each
+    member's ``[W_i; b_i]`` is one block (``MLP.layout_views``). Values are unchanged.
+    """
+    out = dict(state)
+    for key in ("critic", "critic_target", "critic_opt.m", "critic_opt.v"):
+        old, offset = np.asarray(state[key]), 0
+        out[key] = np.empty_like(old)
+        for view in critic_net.layout_views(out[key])[0].values():
+            view[...] = old[offset : offset + view.size].reshape(view.shape)
+            offset += view.size
+    return out
 
 
 def save(path, arrays, meta):

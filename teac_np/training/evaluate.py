@@ -9,22 +9,41 @@ import numpy as np
 
 from teac_np.core.agent import TEACAgent
 from teac_np.training import checkpoint
-from teac_np.training.config import from_dict
 from teac_np.training.envs import ActionScaler, make_env
 
 
 def load_agent(path):
     """The agent stored in a checkpoint, with its config; shapes are checked first."""
     arrays, meta = checkpoint.load(path)
+    config = checkpoint.config_from_meta(meta, path)
     try:
-        config = from_dict(meta["config"])
         obs_dim, act_dim = int(meta["obs_dim"]), int(meta["act_dim"])
     except (KeyError, TypeError, ValueError) as exc:
         raise checkpoint.CheckpointError(f"{path} has invalid metadata: {exc}") from exc
     agent = TEACAgent(obs_dim, act_dim, config, np.random.default_rng(0))
     checkpoint.check_against(arrays, agent.state(), str(path))
-    agent.load_state(arrays, meta["format"])
+    agent.load_state(checkpoint.agent_state(arrays, meta["format"], agent))
     return agent, config
+
+
+def deterministic_returns(agent, env, episodes, seed=None, frames=None):
+    """Returns of ``episodes`` episodes of the deterministic policy tanh(μ) on ``env``.
+
+    ``seed`` seeds the first reset (None: the environment goes on from its own state);
+    ``frames``, a list, receives the first episode's rendered frames.
+    """
+    scale, returns = ActionScaler(env.action_space), []
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=seed if episode == 0 else None)
+        done, total = False, 0.0
+        while not done:
+            if frames is not None and episode == 0:
+                frames.append(env.render())
+            obs, r, terminated, truncated, _ = env.step(scale(agent.act(obs, deterministic=True)))
+            total += float(r)
+            done = terminated or truncated
+        returns.append(total)
+    return returns
 
 
 def _render_env(env_id, max_steps):
@@ -54,20 +73,8 @@ def evaluate_checkpoint(path, episodes=10, seed=12345, video=None):
     record = env is not None
     if env is None:
         env = make_env(config.env, config.max_episode_steps)
-    scale = ActionScaler(env.action_space)
-    returns, frames = [], []
-    obs, _ = env.reset(seed=seed)
-    for episode in range(episodes):
-        if episode:
-            obs, _ = env.reset()
-        done, total = False, 0.0
-        while not done:
-            if record and episode == 0:
-                frames.append(env.render())
-            obs, r, terminated, truncated, _ = env.step(scale(agent.act(obs, deterministic=True)))
-            total += float(r)
-            done = terminated or truncated
-        returns.append(total)
+    frames = [] if record else None
+    returns = deterministic_returns(agent, env, episodes, seed, frames)
     env.close()
     if record:
         note = _write_video(video, frames)

@@ -21,7 +21,6 @@ import numpy as np
 from teac_np import __version__
 from teac_np.core.agent import TEACAgent
 from teac_np.training import checkpoint
-from teac_np.training.config import from_dict
 from teac_np.training.envs import (
     ActionScaler,
     env_state,
@@ -30,6 +29,7 @@ from teac_np.training.envs import (
     rng_state_json,
 )
 from teac_np.training.envs import set_rng_state_json as set_rng
+from teac_np.training.evaluate import deterministic_returns
 from teac_np.training.replay import ReplayBuffer
 
 CSV_COLUMNS = ("step", "wall_time", "eval_return_mean", "eval_return_std", "train_return_recent",
@@ -151,16 +151,8 @@ class Trainer:
 
     def evaluate(self, episodes=None):
         """Mean and std of the return of the deterministic policy tanh(μ) on the eval env."""
-        returns = []
-        for _ in range(episodes or self.config.eval_episodes):
-            obs, _ = self.eval_env.reset()
-            done, total = False, 0.0
-            while not done:
-                a = self.agent.act(obs, deterministic=True)
-                obs, r, terminated, truncated, _ = self.eval_env.step(self.scale(a))
-                total += float(r)
-                done = terminated or truncated
-            returns.append(total)
+        returns = deterministic_returns(self.agent, self.eval_env,
+                                        episodes or self.config.eval_episodes)
         return float(np.mean(returns)), float(np.std(returns))
 
     def _evaluate_and_log(self):
@@ -223,7 +215,7 @@ class Trainer:
             expected[key] = (None, *expected[key].shape[1:])
         expected["loop.recent"] = (None,)
         checkpoint.check_against(arrays, expected, path)
-        self.agent.load_state(arrays, fmt)
+        self.agent.load_state(checkpoint.agent_state(arrays, fmt, self.agent))
         self.buffer.load_state(arrays)
         self.obs = arrays["loop.obs"].copy()
         self.t, self.ep_len, self.episodes = (int(v) for v in arrays["loop.counters"])
@@ -277,13 +269,8 @@ def resume(run_dir, total_steps=None):
     run_dir = Path(run_dir)
     path = run_dir / "checkpoint.npz"
     arrays, meta = checkpoint.load(path)
-    try:
-        config_dict = dict(meta["config"])
-        if total_steps is not None:
-            config_dict["total_steps"] = int(total_steps)
-        config = from_dict(config_dict)
-    except (KeyError, TypeError, ValueError) as exc:
-        raise checkpoint.CheckpointError(f"{path} has an invalid config: {exc}") from exc
+    steps = {} if total_steps is None else {"total_steps": int(total_steps)}
+    config = checkpoint.config_from_meta(meta, path, **steps)
     trainer = Trainer(config, run_dir)
     dims = (meta.get("obs_dim"), meta.get("act_dim"))
     if dims != (trainer.agent.obs_dim, trainer.agent.act_dim):

@@ -1,0 +1,124 @@
+"""The package's layout holds: the import direction between subpackages, and no circles.
+
+Imports are read with ``ast`` from every module of ``teac_np/`` (those inside functions
+included: a lazy import is still a dependency), so the test needs no import side effects.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "teac_np"
+# What each subpackage may import from teac_np, besides itself and the package's __init__.
+ALLOWED = {
+    "core": set(),
+    "theory": {"core"},
+    "training": {"core"},
+    "checks": {"core", "training"},
+    "bench": {"core", "training"},
+    "analysis": {"core", "training", "theory"},
+}
+
+
+def module_names(package=PACKAGE):
+    """Dotted names of every module under ``package``: ``teac_np.core.agent``, ..."""
+    names = {}
+    for path in package.rglob("*.py"):
+        parts = path.relative_to(package.parent).with_suffix("").parts
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        names[".".join(parts)] = path
+    return names
+
+
+def imports_of(path, modules):
+    """The ``teac_np`` modules a file imports (``from pkg import module`` names the module)."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            found |= {a.name for a in node.names if a.name.split(".")[0] == "teac_np"}
+        elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith("teac_np"):
+            for alias in node.names:
+                sub = f"{node.module}.{alias.name}"
+                found.add(sub if sub in modules else node.module)
+    return found
+
+
+def import_graph(package=PACKAGE):
+    modules = module_names(package)
+    return {name: imports_of(path, modules) - {name} for name, path in modules.items()}
+
+
+def subpackage(module):
+    parts = module.split(".")
+    return parts[1] if len(parts) > 2 else None  # teac_np.cli and teac_np itself: none
+
+
+def direction_violations(graph):
+    """``(importer, imported)`` pairs that go against :data:`ALLOWED`."""
+    bad = []
+    for importer, targets in graph.items():
+        own = subpackage(importer)
+        if own is None:
+            continue
+        for target in targets:
+            other = subpackage(target)
+            if other is not None and other != own and other not in ALLOWED[own]:
+                bad.append((importer, target))
+    return sorted(bad)
+
+
+def find_cycle(graph):
+    """One import circle as a list of modules ``[a, b, ..., a]``, or None."""
+    state, stack = {}, []
+
+    def visit(node):
+        state[node] = "open"
+        stack.append(node)
+        for nxt in sorted(graph.get(node, ())):
+            if state.get(nxt) == "open":
+                return stack[stack.index(nxt):] + [nxt]
+            if nxt not in state:
+                cycle = visit(nxt)
+                if cycle:
+                    return cycle
+        stack.pop()
+        state[node] = "done"
+        return None
+
+    for node in sorted(graph):
+        if node not in state:
+            cycle = visit(node)
+            if cycle:
+                return cycle
+    return None
+
+
+def test_every_subpackage_has_an_import_rule():
+    subpackages = {p.name for p in PACKAGE.iterdir() if (p / "__init__.py").exists()}
+    assert subpackages == set(ALLOWED)
+
+
+def test_core_imports_nothing_outside_core():
+    graph = import_graph()
+    outside = [(m, t) for m, targets in graph.items() if subpackage(m) == "core"
+               for t in targets if subpackage(t) != "core" and t != "teac_np"]
+    assert not outside, f"core imports outside core: {outside}"
+
+
+def test_subpackages_import_only_in_the_allowed_direction():
+    bad = direction_violations(import_graph())
+    assert not bad, f"imports against the layout: {bad}"
+
+
+def test_no_module_imports_in_a_circle():
+    cycle = find_cycle(import_graph())
+    assert cycle is None, "import circle: " + " -> ".join(cycle)
+
+
+def test_the_graph_sees_imports_inside_functions():
+    graph = import_graph()
+    assert "teac_np.checks.report" in graph["teac_np.cli"]  # imported inside cmd_gradcheck
+    assert "teac_np.core.distributions" in graph["teac_np.core.agent"]  # `from core import`
