@@ -7,6 +7,7 @@ included: a lazy import is still a dependency), so the test needs no import side
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -122,3 +123,31 @@ def test_the_graph_sees_imports_inside_functions():
     graph = import_graph()
     assert "teac_np.checks.report" in graph["teac_np.cli"]  # imported inside cmd_gradcheck
     assert "teac_np.core.distributions" in graph["teac_np.core.agent"]  # `from core import`
+
+
+# --- the speed story in one place -----------------------------------------------------------
+
+PERFORMANCE = ROOT / "derivations" / "performance.md"
+CITATION = re.compile(r'performance\.md, "([^"]+)"', re.IGNORECASE)
+TIMING = re.compile(r"\d\s*(?:ms|µs)\b|faster|slower|times as (?:much|fast)|speed", re.IGNORECASE)
+
+
+def test_every_performance_citation_names_a_section_of_the_page():
+    headings = [ln[3:].lower() for ln in PERFORMANCE.read_text().splitlines()
+                if ln.startswith("## ")]
+    cited = {" ".join(m.split()) for path in PACKAGE.rglob("*.py")
+             for m in CITATION.findall(path.read_text())}  # a citation may wrap a line
+    assert cited, "no code cites derivations/performance.md"
+    missing = sorted(c for c in cited if not any(c.lower() in h for h in headings))
+    assert not missing, f"performance.md has no section for {missing}"
+
+
+def test_the_maths_docstrings_carry_no_timings():
+    """Timings and "N times faster" live in performance.md (and the benchmark), not in core."""
+    found = []
+    for path in (PACKAGE / "core").glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef)):
+                doc = ast.get_docstring(node) or ""
+                found += [f"{path.name}: {m}" for m in TIMING.findall(doc)]
+    assert not found, found

@@ -24,6 +24,7 @@ from teac_np.bench import floor as bench_floor
 from teac_np.bench import peers as bench_peers
 from teac_np.core.agent import TEACAgent
 from teac_np.training.config import make_config
+from teac_np.training.envs import ActionScaler
 from teac_np.training.replay import ReplayBuffer
 
 ENV_ID = "Hopper-v5"
@@ -54,10 +55,10 @@ def make_setup(seed):
     agent = TEACAgent(obs_dim, act_dim, config, rng)
     buffer = ReplayBuffer(obs_dim, act_dim, config.buffer_size, np.dtype(config.dtype))
     obs, _ = env.reset(seed=seed)
-    low, high = env.action_space.low, env.action_space.high
+    scale = ActionScaler(env.action_space)
     for _ in range(FILL_STEPS):
         a = rng.uniform(-1.0, 1.0, act_dim)
-        next_obs, r, terminated, truncated, _ = env.step(low + 0.5 * (a + 1.0) * (high - low))
+        next_obs, r, terminated, truncated, _ = env.step(scale(a))
         buffer.add(obs, a, r, next_obs, terminated)
         obs = env.reset()[0] if terminated or truncated else next_obs
     return env, agent, buffer, rng, obs
@@ -66,7 +67,7 @@ def make_setup(seed):
 def time_loop(env, agent, buffer, rng, obs, steps, batch_size):
     """Seconds spent in each part of ``steps`` act -> env.step -> add -> sample -> update,
     in all (``total``), and of CPU time in all the process's threads (``cpu``)."""
-    low, high = env.action_space.low, env.action_space.high
+    scale = ActionScaler(env.action_space)  # as the training loop maps actions
     parts = dict.fromkeys(("act", "env", "add", "sample", "update"), 0.0)
     clock = time.perf_counter
     t_begin, cpu_begin = clock(), time.process_time()
@@ -74,7 +75,7 @@ def time_loop(env, agent, buffer, rng, obs, steps, batch_size):
         t0 = clock()
         a = agent.act(obs)
         t1 = clock()
-        next_obs, r, terminated, truncated, _ = env.step(low + 0.5 * (a + 1.0) * (high - low))
+        next_obs, r, terminated, truncated, _ = env.step(scale(a))
         t2 = clock()
         buffer.add(obs, a, r, next_obs, terminated)
         obs = env.reset()[0] if terminated or truncated else next_obs

@@ -24,8 +24,8 @@ LOG_2 = float(np.log(2.0))
 
 
 def _sum_last(x):
-    """Σ over the last (action) axis, as a matrix-vector product: np.sum over a short axis
-    costs five times as much, and these sums run on every update. (..., A) -> (...)."""
+    """Σ_j x[..., j], over the last (action) axis: (..., A) -> (...). Computed as x @ 1
+    (performance.md, "Sums by BLAS")."""
     return x @ ones(x.shape[-1], x.dtype)
 
 

@@ -16,8 +16,8 @@ TINY = float(np.finfo(np.float64).tiny)
 
 
 def mean(x):
-    """The mean of an array as a float: np.mean's value (sum, then one correctly rounded
-    division) without its Python-level call overhead, which the update pays nine times."""
+    """(1/n) Σ_i x_i over all n entries, as a float: np.mean's value (a sum, then one
+    correctly rounded division); performance.md, "Scalar means"."""
     return float(x.sum() / x.size)
 
 

@@ -1,7 +1,6 @@
 """Adam (Kingma & Ba, 2015, Algorithm 1) and polyak averaging (Eq. 43), on flat arrays.
 
-Networks keep all parameters in one contiguous array (``MLP.flat``), so one Adam step is a
-handful of vector operations whatever the number of layers.
+Both act on one flat parameter array (``MLP.flat``; performance.md, "Flat parameters").
 """
 
 from __future__ import annotations
@@ -21,13 +20,12 @@ class Adam:
         θ ← θ − lr m̂ / (√v̂ + ε)
 
     The last line is evaluated as θ ← θ − [lr √(1 − β2^t) / (1 − β1^t)] m / (√v + ε̂) with
-    ε̂ = ε √(1 − β2^t): the same value up to rounding, in five passes over the parameters
-    instead of six. Scalars are Python floats, so float32 parameters stay float32.
+    ε̂ = ε √(1 − β2^t): the same value up to rounding (performance.md, "Adam in five
+    passes"). Scalars are Python floats, so float32 parameters stay float32.
 
     Every ``flush_every`` steps, entries of m and v below the smallest normal float are set
-    to 0. A parameter whose gradient is exactly 0 (a dead ReLU unit) has m decay as β1^t into
-    subnormal floats, where CPU arithmetic is many times slower; flushing them changes the
-    update by less than lr·1e-30 and keeps every step at full speed.
+    to 0, which changes the update by less than lr·1e-30 (performance.md, "Subnormal
+    floats").
     """
 
     flush_every = 64
@@ -83,8 +81,8 @@ class Adam:
 def polyak_update(target, source, kappa):
     """Eq. 43: φ̄ ← κ φ + (1 − κ) φ̄, in place on the flat target array.
 
-    Evaluated as φ̄ ← (1 − κ)(φ̄ − φ) + φ: the same value up to rounding, without allocating
-    a temporary array of the parameters' size.
+    Evaluated in place as φ̄ ← (1 − κ)(φ̄ − φ) + φ, the same value up to rounding
+    (performance.md, "polyak in place").
     """
     target -= source
     target *= 1.0 - kappa

@@ -1,7 +1,6 @@
-"""Working memory for the hot path: arrays reused from call to call, and shared constants.
+"""Working memory of the networks: arrays reused from call to call, and vectors of ones.
 
-Split from ``nn.py``: a TEAC step that allocates no large array avoids page faults (fresh
-200 kB arrays cost about 0.7 ms of a 4 ms update here).
+Why a TEAC step allocates no large array: ``derivations/performance.md``, "Workspaces".
 """
 
 from __future__ import annotations
@@ -12,10 +11,10 @@ import numpy as np
 class Workspace:
     """Arrays that one call site reuses from call to call (the agent keeps one per call).
 
-    A TEAC step then allocates no large array (fresh 200 kB arrays cost page faults: about
-    0.7 ms of a 4 ms update here). What a method writes into a workspace, such as the
-    activations of a cache, is valid until the next call that uses it. ``FRESH``, a
-    workspace that keeps nothing, hands out new arrays: the public methods use it.
+    ``get(key, shape, dtype)`` returns the same array for the same request. What a method
+    writes into a workspace, such as the activations of a cache, is valid until the next
+    call that uses it. ``FRESH``, a workspace that keeps nothing, hands out new arrays: it
+    is the default of the networks' methods.
     """
 
     def __init__(self, keep=True):
