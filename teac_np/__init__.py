@@ -1,10 +1,25 @@
 """teac-np: Trust Entropy Actor-Critic (TEAC) from scratch in NumPy.
 
-Modules, one idea each: ``nn`` (layers and backprop), ``distributions`` (the tanh-Gaussian
-policy), ``optim`` (Adam, polyak), ``losses`` (one function per equation), ``agent``
-(Algorithm 1), ``replay``, ``train`` (the loop), ``cli`` (the command line), ``bench``
-(speed), ``tabular`` (finite MDPs for Lemma 1 and 2) and ``notebook`` (helpers for the
-teaching notebooks; the algorithm does not use it).
+Subpackages, each importing only those before it (``tests/test_layout.py``):
+
+* ``core``, the algorithm: ``core.layers`` (linear, ReLU, tanh: forward and backward with
+  returned caches), ``core.nn`` (MLPs composed from those layers, the twin critics),
+  ``core.workspace`` (reused working memory), ``core.distributions`` (the tanh-Gaussian
+  policy), ``core.losses`` (one function per equation), ``core.optim`` (Adam, polyak) and
+  ``core.agent`` (Algorithm 1).
+* ``theory``: ``theory.tabular`` (finite MDPs for Lemma 1 and 2).
+* ``training``: ``training.config`` (every hyperparameter), ``training.replay``,
+  ``training.envs`` (Gymnasium environments, action scaling, exact resume),
+  ``training.loop`` (the training loop), ``training.evaluate`` (deterministic episodes,
+  videos) and ``training.checkpoint`` (pickle-free checkpoints and their formats).
+* ``checks``: ``checks.gradcheck`` (finite differences), ``checks.suite`` and
+  ``checks.loss_checks`` (the registered checks), ``checks.report`` (the report).
+* ``bench``: ``bench.speed`` (``teac-np bench``), ``bench.floor`` (the fastest a step
+  could be), ``bench.peers`` (SB3, SBX and the matmul ceiling).
+* ``analysis``: ``analysis.plotting`` (figures from run directories) and
+  ``analysis.notebook`` (helpers for the teaching notebooks).
+
+``cli`` is the ``teac-np`` command line.
 """
 
 __version__ = "0.1.0"

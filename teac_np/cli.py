@@ -12,7 +12,11 @@ import dataclasses
 import sys
 import typing
 
+from teac_np import __version__
 from teac_np.training.config import VARIANTS, TEACConfig, field_docs, make_config
+
+DESCRIPTION = ("Trust Entropy Actor-Critic (TEAC) in NumPy: train an agent, evaluate a "
+               "checkpoint, plot runs, time the update, check every gradient.")
 
 # Short names for the most used fields (the long, field-named flag works too).
 ALIASES = {"total_steps": ["--steps"]}
@@ -41,7 +45,8 @@ def _add_config_flags(parser):
 
 
 def build_parser():
-    parser = argparse.ArgumentParser(prog="teac-np", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="teac-np", description=DESCRIPTION)
+    parser.add_argument("--version", action="version", version=f"teac-np {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     train = sub.add_parser("train", help="train an agent (or --resume a run)")

@@ -30,6 +30,20 @@ def _train_parser():
     return parser._subparsers._group_actions[0].choices["train"]
 
 
+def test_help_is_plain_text_and_version_prints_the_package_version(capsys):
+    from teac_np import __version__
+
+    with pytest.raises(SystemExit) as exit_help:
+        cli.main(["--help"])
+    text = capsys.readouterr().out
+    assert exit_help.value.code == 0 and cli.DESCRIPTION.split(":")[0] in " ".join(text.split())
+    assert "``" not in text and ":class:" not in text  # no reStructuredText markup
+    with pytest.raises(SystemExit) as exit_version:
+        cli.main(["--version"])
+    assert exit_version.value.code == 0
+    assert capsys.readouterr().out.strip() == f"teac-np {__version__}"
+
+
 def test_every_config_field_is_a_train_flag():
     options = _train_parser()._option_string_actions
     for f in CONFIG_FIELDS:

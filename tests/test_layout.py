@@ -151,3 +151,37 @@ def test_the_maths_docstrings_carry_no_timings():
                 doc = ast.get_docstring(node) or ""
                 found += [f"{path.name}: {m}" for m in TIMING.findall(doc)]
     assert not found, found
+
+
+# --- the docs list every module -------------------------------------------------------------
+
+README = ROOT / "README.md"
+
+
+def modules_on_disk():
+    """``teac_np/.../name.py`` of every module but the packages' ``__init__.py``."""
+    return {p.relative_to(ROOT).as_posix() for p in PACKAGE.rglob("*.py")
+            if p.name != "__init__.py"}
+
+
+def readme_table_paths():
+    """The backticked paths in the first column of the README's "What is where" table."""
+    section = README.read_text().split("## What is where", 1)[1].split("\n## ", 1)[0]
+    rows = [ln for ln in section.splitlines() if ln.startswith("| `")]
+    return {p for row in rows for p in re.findall(r"`([^`]+)`", row.split("|")[1])}
+
+
+def test_readme_what_is_where_lists_every_module_and_only_real_paths():
+    listed = readme_table_paths()
+    missing = sorted(modules_on_disk() - listed)
+    assert not missing, f"README's What is where misses {missing}"
+    absent = sorted(p for p in listed if not (ROOT / p.rstrip("/")).exists())
+    assert not absent, f"README's What is where lists paths that do not exist: {absent}"
+
+
+def test_package_docstring_names_every_module():
+    import teac_np
+
+    dotted = {p[len("teac_np/"):-len(".py")].replace("/", ".") for p in modules_on_disk()}
+    missing = sorted(m for m in dotted if f"``{m}``" not in teac_np.__doc__)
+    assert not missing, f"teac_np's docstring does not name {missing}"
