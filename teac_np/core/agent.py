@@ -1,9 +1,10 @@
 """The TEAC agent: Algorithm 1 of the paper (Appendix C), one gradient step at a time.
 
 This is the only module that chains backward passes between networks. ``update`` follows
-Algorithm 1 in its exact order; each step cites its equation. Rows of a batch: the actor
-and the old actor run once on ``[s; s']`` stacked (``N`` rows each), since neither changes
-between the critic target (Eq. 41) and the actor loss (Eq. 45).
+Algorithm 1 in its exact order; each step cites its equation. The actor and the old actor
+run once on ``[s; s']`` stacked, since neither changes between the critic target (Eq. 41)
+and the actor loss (Eq. 45); the equations then read the two halves by name, as a
+:class:`PolicyHalf` at s and one at s'. Shapes: N batch, A action dimensions.
 """
 
 from __future__ import annotations
@@ -62,8 +63,9 @@ class TEACAgent:
         self.config = config
         self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
         dtype = np.dtype(config.dtype)
-        self.actor = GaussianActor(obs_dim, act_dim, config.hidden, rng, dtype,
-                                   config.log_std_min, config.log_std_max, config.squash)
+        self.actor = GaussianActor(obs_dim, act_dim, config.hidden, rng, dtype=dtype,
+                                   log_std_min=config.log_std_min,
+                                   log_std_max=config.log_std_max, squash=config.squash)
         self.old_actor = self.actor.clone()
         self.critic = TwinQ(obs_dim, act_dim, config.hidden, rng, dtype)
         self.critic_target = self.critic.clone()
@@ -196,10 +198,11 @@ class TEACAgent:
         if cfg.learn_beta:
             self.beta = self._dual_update("beta", beta, grad_beta, cfg.lr_beta)
         self.n_updates += 1
-        g_value, _ = losses.dual_function(alpha, beta, cfg.tau, eta, q_pi_min, pi.logp,
-                                          pi.logp_old)
-        kl_exact = dist.gaussian_kl(pi.mu, pi.log_std, pi.mu_old, pi.log_std_old)
-        v, _ = losses.trust_entropy_value(q_pi_min, pi.logp, pi.logp_old, alpha, beta)  # Eq. 7
+        g_value, _ = losses.dual_function(alpha, beta, tau=cfg.tau, eta=eta, q=q_pi_min,
+                                          logp=pi.logp, logp_old=pi.logp_old)
+        kl_exact = dist.gaussian_kl(pi.mu, pi.log_std, mu_q=pi.mu_old, log_std_q=pi.log_std_old)
+        v, _ = losses.trust_entropy_value(q_pi_min, logp=pi.logp, logp_old=pi.logp_old,
+                                          alpha=alpha, beta=beta)  # Eq. 7
         return {"alpha": alpha, "beta": beta, "kl_estimate": -grad_alpha + cfg.tau,
                 "kl_exact": losses.mean(kl_exact), "entropy": entropy, "eta": eta,
                 "q_mean": losses.mean(q_pi_min), "v_mean": losses.mean(v), "dual_g": g_value}
