@@ -78,6 +78,9 @@ for name, package, formula in [("d_x = d_out Wᵀ", d_x, d_out @ W.T),
 # Forward, one operation per line: `pre = x W0 + b0`, `h = relu(pre)`, `y = h W1 + b1`.
 # Backward walks the same lines in reverse with `d_<name>` variables. The network is
 # `teac_np.core.nn.MLP((3, 5, 2))` in float64; its parameters are views into one flat array.
+# `MLP.forward` is the layer functions above composed, `layers.linear_forward` then the
+# activation's forward per layer, and `param_grad` / `input_grad` call their backward
+# functions in reverse: the code checked here is the code that trains the agent.
 
 # %%
 net = nn.MLP((3, 5, 2), rng, activation="relu", dtype=np.float64)
