@@ -32,6 +32,7 @@
 # seed).
 
 # %%
+import dataclasses
 import tempfile
 import time
 from pathlib import Path
@@ -140,32 +141,33 @@ savefig(fig, "07_old_logp_estimators.png")
 # %% [markdown]
 # ## Departure 2: the actor gradient with and without the π_θ̂ term
 #
-# The gradient of Eq. 45, chained exactly as Algorithm 1 does (Eq. 13 plus the path of ã
-# into log π_θ̂), with θ̂ and the critics held fixed. First, two checks that this chain is
-# the right one: a finite difference of the loss along a random direction of θ, and the
-# agent's own step (a fresh Adam's first step is −lr g/(|g| + ε), so it reveals g).
+# The gradient of Eq. 45 by the agent's own chain, `TEACAgent.actor_loss_grad` (Eq. 13 plus
+# the path of ã into log π_θ̂, the phase `update` runs), with θ̂ and the critics held
+# fixed; an agent whose config drops the π_θ̂ term gives the published code's gradient.
+# First, two checks that this chain is the right one: a finite difference of the loss along
+# a random direction of θ, and the agent's own step (a fresh Adam's first step is
+# −lr g/(|g| + ε), so it reveals g).
 
 # %%
-def actor_gradient(actor, old_actor, critic, s, xi, alpha, beta, old_term=True):
-    """Eq. 45 and its gradient with respect to the actor's flat parameters."""
-    mu, ls, cache = actor.forward(s)
-    mu_o, ls_o, _ = old_actor.forward(s)
-    u, a, logp = dist.sample(mu, ls, xi)
-    logp_old = dist.log_prob_from_u(u, mu_o, ls_o)
-    q, q_cache = critic.forward(s, a)
-    q_min, g_min = losses.min_double_q(q)
-    loss, g = losses.actor_loss(logp, logp_old, q_min, alpha, beta, old_term)
-    d_a = critic.action_grad(g_min["q"] * g["q"], q_cache)
-    d_u_old = g["logp_old"][:, None] * dist.log_prob_from_u_grads(u, mu_o, ls_o)[0]
-    d_mu, d_ls = dist.sample_backward(d_a, g["logp"], d_u_old, mu, ls, xi, u)
-    return loss, actor.param_grad(d_mu, d_ls, cache)
+without_old_term = TEACAgent(OBS, ACT, dataclasses.replace(config, actor_old_term=False),
+                             np.random.default_rng(3))
+
+
+def actor_gradient(weights_of, s, xi, alpha, beta, old_term=True):
+    """Eq. 45 and its gradient in the actor's flat parameters, at the weights of the agent
+    ``weights_of``, by the agent's chain (with or without the π_θ̂ term)."""
+    chain = weights_of
+    if not old_term:
+        chain = without_old_term
+        chain.load_state(weights_of.state())
+    loss, grad = chain.actor_loss_grad(s, xi, alpha, beta)
+    return loss, grad.copy()
 
 
 def paper_gradient(old_term=True, alpha=None, beta=None, s=s, xi=xi):
     alpha = agent.alpha if alpha is None else alpha
     beta = agent.beta if beta is None else beta
-    return actor_gradient(agent.actor, agent.old_actor, agent.critic, s, xi, alpha, beta,
-                          old_term)
+    return actor_gradient(agent, s, xi, alpha, beta, old_term)
 
 
 _, g_paper = paper_gradient()
@@ -177,13 +179,14 @@ print(gradcheck.format_report([check]))
 probe = TEACAgent(OBS, ACT, config, np.random.default_rng(2))
 probe.load_state(agent.state())
 probe.actor_opt = Adam(probe.actor.flat, config.lr_actor)  # fresh: first step reveals g
-actor_before, old_before = probe.actor.clone(), probe.old_actor.clone()
+before = TEACAgent(OBS, ACT, config, np.random.default_rng(2))
+before.load_state(probe.state())  # θ and θ̂ before the update
 alpha_before, beta_before = probe.alpha, probe.beta
 xi_update = np.concatenate([xi, rng.standard_normal((N, ACT))])  # rows :N for s, N: for s'
 probe.update(batch, xi=xi_update)
-_, g_probe = actor_gradient(actor_before, old_before, probe.critic, s, xi, alpha_before,
-                            beta_before)
-step_taken = probe.actor.flat - actor_before.flat
+before.critic.flat[...] = probe.critic.flat  # Eq. 44: the critics after their step
+_, g_probe = actor_gradient(before, s, xi, alpha_before, beta_before)
+step_taken = probe.actor.flat - before.actor.flat
 step_predicted = -config.lr_actor * g_probe / (np.abs(g_probe) + 1e-8)
 print("max |agent's actor step − step from this chain| =",
       f"{np.max(np.abs(step_taken - step_predicted)):.1e} (lr = {config.lr_actor})")
