@@ -23,6 +23,8 @@ from teac_np.core import layers
 from teac_np.core.layers import ACTIVATIONS
 from teac_np.core.workspace import FRESH, ones
 
+ALL = slice(None)  # every column
+
 
 def _with_ones(x, work):
     """``[x, 1]``: x (..., B, I) with a column of ones appended, in ``work``. (..., B, I + 1)"""
@@ -111,18 +113,17 @@ class MLP:
         entry is ``(linear cache, activation cache)``.
         """
         act_fwd, _ = ACTIVATIONS[self.activation]
+        whole = self.activation == "relu"  # ReLU keeps the ones: performance.md, "Whole arrays"
+        dtype = np.result_type(x1, self.flat)  # of every hidden activation
         caches, h = [], x1
         for i, (W, b, wb) in enumerate(self.layers[:-1]):
             lead = wb.shape[:-2] if wb.ndim > h.ndim else h.shape[:-2]
-            h_next = work.get(("h", i), lead + (h.shape[-2], wb.shape[-1] + 1),
-                              np.result_type(h, wb))  # (K, B, O + 1): [h, 1]
-            h_next[..., -1] = 1.0
-            _, lin_cache = layers.linear_forward(h, W, b, out=h_next[..., :-1], wb=wb)
-            # ReLU runs on all of [z, 1] (it keeps the ones), tanh on z: in place
-            # (performance.md, "Whole arrays")
-            z = h_next if self.activation == "relu" else h_next[..., :-1]
-            mask = work.get(("mask", i), z.shape, z.dtype) if need_cache else None
-            _, act_cache = act_fwd(z, out=z, mask=mask, need_cache=need_cache)
+            h_next = work.get(("h", i), lead + (h.shape[-2], wb.shape[-1] + 1), dtype)
+            h_next[..., -1] = 1.0  # (K, B, O + 1): [h, 1]
+            _, lin_cache = layers.linear_forward(h, W, b, h_next[..., :-1], wb)
+            z = h_next if whole else h_next[..., :-1]  # the activation runs in place on z
+            mask = work.get(("mask", i), z.shape, dtype) if need_cache else None
+            _, act_cache = act_fwd(z, z, mask, need_cache)
             caches.append((lin_cache, act_cache))
             h = h_next
         W, b, wb = self.layers[-1]
@@ -154,6 +155,7 @@ class MLP:
         Returns the first layer's d_x of the columns ``input_cols`` (None: not computed)."""
         _, act_bwd = ACTIVATIONS[self.activation]
         views = None if grad is None else work.views(grad, self._grad_layers)
+        dtype = np.result_type(d_out, self.flat)  # of every d_h below the head
         d_h = d_out
         for i in reversed(range(self.n_layers)):
             lin_cache, act_cache = cache[i]
@@ -163,19 +165,19 @@ class MLP:
                 d_h = act_bwd(d_h, act_cache, d_h)
                 d_h = d_h[..., : lin_cache[1].shape[-1]]  # of h: the ones get no gradient
             cols, d_x_out = input_cols, None
-            if i > 0:
-                wb = self.layers[i][2]
-                cols = slice(None)
-                d_x_out = work.get(("d", i), d_h.shape[:-1] + wb.shape[-2:-1],
-                                   np.result_type(d_h, wb))
-            d_params = (None, None) if views is None else views[i][:2]
+            if i > 0:  # the gradient of [h, 1], all columns, into the workspace
+                cols = ALL
+                d_x_out = work.get(("d", i), d_h.shape[:-1] + (lin_cache[1].shape[-2] + 1,),
+                                   dtype)
+            d_W, d_b = (None, None) if views is None else views[i]
             d_h, _, _ = layers.linear_backward(d_h, lin_cache, views is not None, cols,
-                                               out=(d_x_out, *d_params))
+                                               (d_x_out, d_W, d_b))
         return d_h
 
     def _grad_layers(self, flat):
-        """Per layer ``(d_W_i, d_b_i, d_block_i)``: views of a gradient laid out as ``flat``."""
-        return _per_layer(*self.layout_views(flat))
+        """Per layer ``(d_W_i, d_b_i)``: views of a gradient laid out as ``flat``."""
+        named = self.layout_views(flat)[0]
+        return [(named[f"W{i}"], named[f"b{i}"]) for i in range(self.n_layers)]
 
     def named(self, flat):
         """The named views ``W0, b0, W1, ...`` of a flat array laid out as ``flat`` (a gradient
