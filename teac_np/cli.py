@@ -12,9 +12,13 @@ import dataclasses
 import sys
 import typing
 
+from teac_np import __version__
 from teac_np.training.config import VARIANTS, TEACConfig, field_docs, make_config
 
 EXIT_STOPPED = 130  # a run stopped by Ctrl-C before its last step (the shell's code for SIGINT)
+DESCRIPTION = ("Trust Entropy Actor-Critic (TEAC) in NumPy: train an agent, run sweeps of "
+               "runs, evaluate a checkpoint, plot and summarize runs, time the update, check "
+               "every gradient.")
 
 # Short names for the most used fields (the long, field-named flag works too).
 ALIASES = {"total_steps": ["--steps"]}
@@ -45,7 +49,8 @@ def _add_config_flags(parser):
 def build_parser():
     from teac_np.bench.speed import add_arguments, positive_int
 
-    parser = argparse.ArgumentParser(prog="teac-np", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="teac-np", description=DESCRIPTION)
+    parser.add_argument("--version", action="version", version=f"teac-np {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     train = sub.add_parser("train", help="train an agent (or --resume a run)")
@@ -187,9 +192,9 @@ def cmd_summarize(args):
 
 
 def cmd_gradcheck(args):
-    from teac_np.checks import gradcheck
+    from teac_np.checks import report
 
-    return gradcheck.main([])
+    return report.main([])
 
 
 def main(argv=None):

@@ -10,7 +10,7 @@ import numpy as np
 
 from teac_np.core.agent import TEACAgent
 from teac_np.training import checkpoint
-from teac_np.training.config import check_memory, from_dict
+from teac_np.training.config import check_memory
 from teac_np.training.envs import ActionScaler, EnvError, make_env, trusted_env_id
 
 # Checkpoint members an evaluation does not need: allowed in the file, never read.
@@ -36,17 +36,14 @@ def load_agent(path, env=None):
     ``env`` is an environment id the user typed (``--env``); see ``trusted_env_id``.
     """
     meta = checkpoint.read_meta(path)
-    try:
-        config = from_dict(meta["config"])
-    except (KeyError, TypeError, ValueError) as exc:
-        raise checkpoint.CheckpointError(f"{path} has invalid metadata: {exc}") from exc
+    config = checkpoint.config_from_meta(meta, path)
     trusted_env_id(config.env, env, str(path))
     obs_dim, act_dim = _dims(meta, path)
     check_memory(config, obs_dim, act_dim, buffer=False)
     agent = TEACAgent(obs_dim, act_dim, config, np.random.default_rng(0))
     arrays, _ = checkpoint.load(path, agent.state(), skip=NOT_THE_AGENT)
     checkpoint.check_against(arrays, agent.state(), str(path))
-    agent.load_state(arrays, meta["format"])
+    agent.load_state(checkpoint.agent_state(arrays, meta["format"], agent))
     return agent, config
 
 
@@ -65,6 +62,26 @@ def check_video_path(video):
     if importlib.util.find_spec(writer) is None:
         raise VideoError(f"--video {path}: {writer} is not installed (a .gif needs imageio; "
                          ".mp4 needs pip install -e '.[video]')")
+
+
+def deterministic_returns(agent, env, episodes, seed=None, frames=None):
+    """Returns of ``episodes`` episodes of the deterministic policy tanh(μ) on ``env``.
+
+    ``seed`` seeds the first reset (None: the environment goes on from its own state);
+    ``frames``, a list, receives the first episode's rendered frames.
+    """
+    scale, returns = ActionScaler(env.action_space), []
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=seed if episode == 0 else None)
+        done, total = False, 0.0
+        while not done:
+            if frames is not None and episode == 0:
+                frames.append(env.render())
+            obs, r, terminated, truncated, _ = env.step(scale(agent.act(obs, deterministic=True)))
+            total += float(r)
+            done = terminated or truncated
+        returns.append(total)
+    return returns
 
 
 def _render_env(env_id, max_steps):
@@ -100,20 +117,8 @@ def evaluate_checkpoint(path, episodes=10, seed=12345, video=None, env_id=None):
         raise checkpoint.CheckpointError(
             f"{path} holds an agent for observation/action dimensions "
             f"{(agent.obs_dim, agent.act_dim)}, but {config.env} has {env_dims}")
-    scale = ActionScaler(env.action_space)
-    returns, frames = [], []
-    obs, _ = env.reset(seed=seed)
-    for episode in range(episodes):
-        if episode:
-            obs, _ = env.reset()
-        done, total = False, 0.0
-        while not done:
-            if video and episode == 0:
-                frames.append(env.render())
-            obs, r, terminated, truncated, _ = env.step(scale(agent.act(obs, deterministic=True)))
-            total += float(r)
-            done = terminated or truncated
-        returns.append(total)
+    frames = [] if video else None
+    returns = deterministic_returns(agent, env, episodes, seed, frames)
     env.close()
     note = _write_video(video, frames) if video else None
     return float(np.mean(returns)), float(np.std(returns)), returns, note

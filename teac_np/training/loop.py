@@ -32,6 +32,7 @@ from teac_np.training.envs import (
     trusted_env_id,
 )
 from teac_np.training.envs import set_rng_state_json as set_rng
+from teac_np.training.evaluate import deterministic_returns
 from teac_np.training.provenance import code_commit
 from teac_np.training.replay import ReplayBuffer
 
@@ -170,16 +171,8 @@ class Trainer:
 
     def evaluate(self, episodes=None):
         """Mean and std of the return of the deterministic policy tanh(μ) on the eval env."""
-        returns = []
-        for _ in range(episodes or self.config.eval_episodes):
-            obs, _ = self.eval_env.reset()
-            done, total = False, 0.0
-            while not done:
-                a = self.agent.act(obs, deterministic=True)
-                obs, r, terminated, truncated, _ = self.eval_env.step(self.scale(a))
-                total += float(r)
-                done = terminated or truncated
-            returns.append(total)
+        returns = deterministic_returns(self.agent, self.eval_env,
+                                        episodes or self.config.eval_episodes)
         return float(np.mean(returns)), float(np.std(returns))
 
     def _evaluate_and_log(self):
@@ -262,7 +255,7 @@ class Trainer:
         expected = self.expected_state()
         checkpoint.check_against(arrays, expected, path)
         rundir.check_counters(arrays, self.buffer.capacity, path)
-        self.agent.load_state(arrays, fmt)
+        self.agent.load_state(checkpoint.agent_state(arrays, fmt, self.agent))
         self.buffer.load_state(arrays)
         self.obs = arrays["loop.obs"].copy()
         self.t, self.ep_len, self.episodes = (int(v) for v in arrays["loop.counters"])
