@@ -11,13 +11,20 @@ Subpackages, each importing only those before it (``tests/test_layout.py``):
 * ``training``: ``training.config`` (every hyperparameter), ``training.replay``,
   ``training.envs`` (Gymnasium environments, action scaling, exact resume),
   ``training.loop`` (the training loop), ``training.evaluate`` (deterministic episodes,
-  videos) and ``training.checkpoint`` (pickle-free checkpoints and their formats).
+  videos), ``training.checkpoint`` (pickle-free checkpoints and their formats),
+  ``training.rundir`` (a run directory's lock and integrity checks),
+  ``training.provenance`` (the commit that made a run), ``training.sweep_spec`` (sweep
+  specs), ``training.runner`` (one run's train process), ``training.sweep`` (``teac-np
+  sweep``, local backend) and ``training.sweep_ray``
+  (its Ray backend).
 * ``checks``: ``checks.gradcheck`` (finite differences), ``checks.suite`` and
   ``checks.loss_checks`` (the registered checks), ``checks.report`` (the report).
 * ``bench``: ``bench.speed`` (``teac-np bench``), ``bench.floor`` (the fastest a step
-  could be), ``bench.peers`` (SB3, SBX and the matmul ceiling).
-* ``analysis``: ``analysis.plotting`` (figures from run directories) and
-  ``analysis.notebook`` (helpers for the teaching notebooks).
+  could be), ``bench.peers`` (SB3, SBX and the matmul ceiling), ``bench.concurrent`` (N
+  loops at once).
+* ``analysis``: ``analysis.runs`` (reading runs and sweeps), ``analysis.plotting``
+  (figures), ``analysis.summarize`` (the results table) and ``analysis.notebook`` (helpers
+  for the teaching notebooks).
 
 ``cli`` is the ``teac-np`` command line.
 """

@@ -1,4 +1,4 @@
-"""The ``teac-np`` command line: train, eval, plot, bench, gradcheck.
+"""The ``teac-np`` command line: train, sweep, eval, plot, summarize, bench, gradcheck.
 
 Every field of :class:`teac_np.training.config.TEACConfig` is a ``train`` flag, with the field's
 docstring as its help and its default shown; flags left out take the variant's preset or
@@ -165,6 +165,10 @@ def cmd_plot(args):
 
 
 def cmd_bench(args):
+    if args.concurrent is not None:  # N loops at once (bench/concurrent.py)
+        from teac_np.bench import concurrent
+
+        return concurrent.run(args.concurrent, args.steps, args.seed, args.peers)
     from teac_np.bench import speed as bench
 
     return bench.run_bench(args)
@@ -201,7 +205,7 @@ def main(argv=None):
     from teac_np.training.checkpoint import CheckpointError
     from teac_np.training.envs import EnvError
     from teac_np.training.loop import TrainingError
-    from teac_np.training.sweep import SweepError
+    from teac_np.training.runner import SweepError
 
     args = build_parser().parse_args(argv)
     handler = {"train": cmd_train, "eval": cmd_eval, "plot": cmd_plot, "bench": cmd_bench,

@@ -19,7 +19,8 @@ import pytest
 from helpers_sweep import tiny_spec_text
 
 from teac_np.training import checkpoint, sweep_ray
-from teac_np.training.sweep import SweepError, execute, run_sweep
+from teac_np.training.runner import SweepError, execute
+from teac_np.training.sweep import run_sweep
 from teac_np.training.sweep_spec import expand, load_spec
 
 needs_ray = pytest.mark.skipif(importlib.util.find_spec("ray") is None,

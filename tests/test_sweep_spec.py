@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 from helpers_sweep import cli, write_spec
 
-from teac_np.training.sweep import config_flags
+from teac_np.training.runner import config_flags
 from teac_np.training.sweep_spec import SpecError, expand, load_spec
 
 BASE = {"base": {"env": "Hopper-v5", "total_steps": 2000}}

@@ -242,11 +242,7 @@ def print_memory(obs_dim, act_dim, config):
 
 
 def run_bench(args):
-    """Measure and print sections 1-6 (or, with ``--concurrent N``, N loops at once)."""
-    if getattr(args, "concurrent", None) is not None:
-        from teac_np.bench import concurrent
-
-        return concurrent.run(args.concurrent, args.steps, args.seed, args.peers)
+    """Measure and print sections 1-6 (``--concurrent N`` is ``bench.concurrent.run``)."""
     config = make_config()
     threads = {"1": [1], "2": [2], "both": [1, 2]}[str(args.threads)]
     print_header(config, args.steps)
@@ -303,7 +299,10 @@ def main(argv=None):
         argv = argv[1:]
     parser = argparse.ArgumentParser(prog="teac-np bench", description="Speed of teac-np "
                                      "by phase, against its FLOP ceiling and SB3/SBX SAC.")
-    return run_bench(add_arguments(parser).parse_args(argv))
+    args = add_arguments(parser).parse_args(argv)
+    if args.concurrent is not None:
+        parser.error("--concurrent: run teac-np bench --concurrent N")
+    return run_bench(args)
 
 
 if __name__ == "__main__":

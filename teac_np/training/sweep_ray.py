@@ -1,6 +1,6 @@
 """The Ray backend of ``teac-np sweep``: each run is a Ray Core task using one CPU.
 
-The task calls :func:`teac_np.training.sweep.execute`, which starts the run's ``teac-np
+The task calls :func:`teac_np.training.runner.execute`, which starts the run's ``teac-np
 train`` process (``--resume`` when the run directory holds a checkpoint). Ray does the
 scheduling and the fault tolerance: a task whose worker or node dies is retried
 (``max_retries``), the train process dies with its worker (``PR_SET_PDEATHSIG``), and the
@@ -23,7 +23,7 @@ import sys
 import time
 from pathlib import Path
 
-from teac_np.training.sweep import SweepError
+from teac_np.training.runner import SweepError
 
 MAX_RETRIES = 3  # retries of a task whose worker (or node) died
 PROBE_TIMEOUT_S = 120.0
@@ -69,7 +69,7 @@ def run_task(name, config, run_dir):
     script): the handler is put back first, or a cancelled run would go on to its end.
     """
     from teac_np.training.config import from_dict
-    from teac_np.training.sweep import execute
+    from teac_np.training.runner import execute
     from teac_np.training.sweep_spec import Run
 
     if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
