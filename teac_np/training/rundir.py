@@ -45,10 +45,16 @@ def make_run_dir(path):
 
 
 class RunLock:
-    """Exclusive lock on a run directory, as a context manager (re-entering is a no-op)."""
+    """Exclusive lock on a run directory, as a context manager (re-entering is a no-op).
 
-    def __init__(self, run_dir):
-        self.path = Path(run_dir) / LOCK_NAME
+    An OS ``flock`` on ``DIR/name``, released by the kernel if the process dies; a second
+    holder gets an error naming the first one's PID. A sweep's directory uses the same lock
+    under another name (``sweep.lock``, ``holder="sweep"``).
+    """
+
+    def __init__(self, run_dir, name=LOCK_NAME, holder="teac-np process"):
+        self.path = Path(run_dir) / name
+        self.holder = holder
         self._fd = None
 
     def acquire(self):
@@ -61,7 +67,7 @@ class RunLock:
         except BlockingIOError:
             holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
             os.close(fd)
-            raise RunDirError(f"{self.path.parent} is in use by another teac-np process "
+            raise RunDirError(f"{self.path.parent} is in use by another {self.holder} "
                               f"(PID {holder}); wait for it to finish or stop it") from None
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)

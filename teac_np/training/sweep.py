@@ -11,7 +11,6 @@ the commits of the code that made it.
 from __future__ import annotations
 
 import dataclasses
-import fcntl
 import json
 import os
 import signal
@@ -20,6 +19,7 @@ import threading
 import time
 from pathlib import Path
 
+from teac_np.training.rundir import RunLock
 from teac_np.training.runner import (
     SweepError,
     last_error_line,
@@ -112,35 +112,6 @@ def _merge_record(path, fresh):
     return fresh
 
 
-class DirLock:
-    """An exclusive ``flock`` on ``DIR/NAME`` held while the block runs (the kernel drops it
-    when the process dies); a second holder gets an error naming the first one's PID."""
-
-    def __init__(self, directory, name, what):
-        self.path, self.what, self.fh = Path(directory) / name, what, None
-
-    def __enter__(self):
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.fh = open(self.path, "a+")
-        try:
-            fcntl.flock(self.fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            self.fh.seek(0)
-            holder = self.fh.read().strip() or "unknown"
-            self.fh.close()
-            raise SweepError(f"{self.path.parent} is in use by another {self.what} "
-                             f"(PID {holder})") from None
-        self.fh.seek(0)
-        self.fh.truncate()
-        self.fh.write(str(os.getpid()))
-        self.fh.flush()
-        return self
-
-    def __exit__(self, *exc):
-        self.fh.close()
-        return False
-
-
 # --- the local backend ----------------------------------------------------------------
 
 
@@ -227,7 +198,7 @@ def run_sweep(spec_path, out, workers=None, backend="local", address=None,
     sweep = Sweep.open(spec_path, out)
     if workers is not None and workers < 1:
         raise SweepError(f"--workers must be >= 1, got {workers}")
-    with DirLock(sweep.out, "sweep.lock", "sweep"):
+    with RunLock(sweep.out, name="sweep.lock", holder="sweep"):
         for run in sweep.runs:  # a driver that died left runs marked running
             if sweep.state(run.name) == "running":
                 sweep.record["runs"][run.name]["state"] = "stopped"
@@ -240,4 +211,4 @@ def run_sweep(spec_path, out, workers=None, backend="local", address=None,
         return pool.run(retry_failed)
 
 
-__all__ = ["run_sweep", "Sweep", "SweepError", "SpecError", "DirLock"]
+__all__ = ["run_sweep", "Sweep", "SweepError", "SpecError"]
