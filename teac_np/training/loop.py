@@ -33,13 +33,13 @@ from teac_np.training.envs import (
 )
 from teac_np.training.envs import set_rng_state_json as set_rng
 from teac_np.training.evaluate import deterministic_returns
+from teac_np.training.progress import LINE_EVERY, ProgressLines, install_sigint, progress_bar
 from teac_np.training.provenance import code_commit
 from teac_np.training.replay import ReplayBuffer
 
 CSV_COLUMNS = ("step", "wall_time", "eval_return_mean", "eval_return_std", "train_return_recent",
                "critic_loss", "actor_loss", "alpha", "beta", "kl_estimate", "kl_exact",
                "entropy", "eta", "q_mean", "v_mean", "dual_g", "updates")
-PROGRESS_LINE_EVERY = 1000
 DIAG_KEYS = ("critic_loss", "actor_loss", "alpha", "beta", "kl_estimate", "kl_exact", "entropy",
              "eta", "q_mean", "v_mean", "dual_g")
 
@@ -91,9 +91,9 @@ class Trainer:
         cfg = self.config
         self.out.mkdir(parents=True, exist_ok=True)
         self._write_config()
-        bar = _progress_bar(progress, cfg.total_steps, self.t)
-        lines = _ProgressLines(self.t) if progress == "lines" else None
-        old_handler = _install_sigint(self._on_sigint)
+        bar = progress_bar(progress, cfg.total_steps, self.t)
+        lines = ProgressLines(self.t) if progress == "lines" else None
+        old_handler = install_sigint(self._on_sigint)
         start = time.perf_counter() - self.elapsed
         try:
             while self.t < cfg.total_steps and not self._stop:
@@ -109,7 +109,7 @@ class Trainer:
                     bar.update(1)
                     if self.t % 200 == 0:
                         bar.set_postfix(self._postfix(), refresh=False)
-                elif lines is not None and self.t % PROGRESS_LINE_EVERY == 0:
+                elif lines is not None and self.t % LINE_EVERY == 0:
                     lines.report(self.t, cfg.total_steps)
             self.elapsed = time.perf_counter() - start
             self.save()
@@ -280,36 +280,6 @@ def _restore(setter, path, key, *args):
         setter(*args)
     except ValueError as exc:
         raise checkpoint.CheckpointError(f"{path}: {key}: {exc}") from exc
-
-
-def _install_sigint(handler):
-    """Ctrl-C sets a flag checked between steps (only possible in the main thread)."""
-    try:
-        return signal.signal(signal.SIGINT, handler)
-    except ValueError:
-        return None
-
-
-class _ProgressLines:
-    """``progress step=T total=N sps=R`` on stdout: the rate since the previous line (for a
-    sweep's driver reading this run's output)."""
-
-    def __init__(self, step):
-        self.step, self.time = step, time.perf_counter()
-
-    def report(self, step, total):
-        now = time.perf_counter()
-        rate = (step - self.step) / max(now - self.time, 1e-9)
-        print(f"progress step={step} total={total} sps={rate:.1f}", flush=True)
-        self.step, self.time = step, now
-
-
-def _progress_bar(enabled, total, initial):
-    if not enabled or enabled == "lines":
-        return None
-    from tqdm import tqdm
-
-    return tqdm(total=total, initial=initial, unit="step", dynamic_ncols=True, smoothing=0.05)
 
 
 def resume(run_dir, total_steps=None, env=None):
