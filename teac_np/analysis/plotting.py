@@ -60,9 +60,9 @@ def plot_runs(run_dirs, out, diagnostics_out=None, by=None):
         ax.set_xlabel("environment steps")
         ax.set_ylabel("average evaluation return")
         ax.set_title(f"{env_id}: mean over seeds, min–max shaded")
-        ax.text(0.01, 0.99, "after a run stops early, the band covers the runs still going",
-                transform=ax.transAxes, va="top", fontsize=7, alpha=0.7)
-        ax.legend(fontsize=8)
+        ax.text(0.99, 0.01, "after a run stops early, the band covers the runs still going",
+                transform=ax.transAxes, ha="right", va="bottom", fontsize=7, alpha=0.7)
+        ax.legend(fontsize=8, loc="upper left")
         ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(out, dpi=120)
