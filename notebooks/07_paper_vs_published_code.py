@@ -68,7 +68,7 @@ rng = np.random.default_rng(0)
 # %%
 OBS, ACT, N = 11, 3, 100
 probe_steps = 2_000 if SMALL else 10_000
-config = make_config("teac", env="Hopper-v5", seed=1, hidden=(64, 64), dtype="float64",
+config = make_config("paper", env="Hopper-v5", seed=1, hidden=(64, 64), dtype="float64",
                      total_steps=probe_steps, start_steps=1_000, update_after=500,
                      eval_every=probe_steps, eval_episodes=1)
 trainer = Trainer(config, RUNS / "probe").run(progress=False)
@@ -342,8 +342,8 @@ savefig(fig, "07_short_run.png")
 # %% [markdown]
 # ## What to try next
 #
-# * Switch on one departure at a time (`make_config("teac", actor_old_term=False)`,
-#   `make_config("teac", dual_optimizer="adam", dual_param="log")`, ...) and rerun the short
+# * Switch on one departure at a time (`make_config("paper", actor_old_term=False)`,
+#   `make_config("paper", dual_optimizer="adam", dual_param="log")`, ...) and rerun the short
 #   run: which departure moves α the most?
 # * Refresh θ̂ only every 1,000 updates (`old_policy_refresh=1000`) and redo departure 2:
 #   does the π_θ̂ term now contribute more than noise?

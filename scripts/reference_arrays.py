@@ -3,10 +3,13 @@
     python scripts/reference_arrays.py save REF.npz      # at the old commit
     python scripts/reference_arrays.py compare REF.npz   # at the new one
 
-Each case builds an agent for Hopper's dimensions (11, 3) with Table 1's networks, runs
-updates on fixed synthetic batches and records the diagnostics of every update, the acted
-actions and the final agent state. ``compare`` prints the largest difference per case and
-exits 1 unless every array is equal bit for bit.
+Cases run on the ``paper`` variant unless they name another (the case called ``teac`` is
+the paper as written, which was ``teac``'s preset before the divergence study;
+``dual-adam`` is today's ``teac``). Each case builds an agent for Hopper's dimensions (11,
+3) with Table 1's networks, runs updates on fixed synthetic batches and records the
+diagnostics of every update, the acted actions and the final agent state. ``compare``
+prints the largest difference per case and exits 1 unless every array is equal bit for
+bit.
 """
 
 from __future__ import annotations
@@ -34,7 +37,7 @@ OBS, ACT, N, UPDATES = 11, 3, 100, 12
 
 def run_case(overrides, dtype):
     overrides = dict(overrides)
-    variant = overrides.pop("variant", "teac")
+    variant = overrides.pop("variant", "paper")
     cfg = make_config(variant, dtype=dtype, **overrides)
     agent = TEACAgent(OBS, ACT, cfg, np.random.default_rng(7))
     data = np.random.default_rng(11)

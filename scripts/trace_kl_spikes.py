@@ -12,7 +12,7 @@ from teac_np.training.config import make_config
 
 
 def main(steps, seed):
-    cfg = make_config("teac", seed=seed, total_steps=steps)
+    cfg = make_config("paper", seed=seed, total_steps=steps)
     trainer = T.Trainer(cfg, tempfile.mkdtemp(prefix="teac_trace_"))
     agent = trainer.agent
     update = agent.update

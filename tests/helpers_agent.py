@@ -22,7 +22,7 @@ OBS, ACT, N = 3, 2, 8
 H, TOL = 1e-4, 1e-5
 
 
-def make_agent(variant="teac", perturb_old=0.1, seed=0, **overrides):
+def make_agent(variant="paper", perturb_old=0.1, seed=0, **overrides):
     """A float64 agent with (16, 16) networks and, by default, θ̂ ≠ θ."""
     overrides = {"alpha_init": 0.7, "beta_init": 0.4, **VARIANT_PRESETS[variant], **overrides}
     cfg = make_config(variant, dtype="float64", hidden=(16, 16), **overrides)

@@ -24,7 +24,7 @@ TINY_FLAGS = ["--steps", "600", "--start-steps", "200", "--update-after", "200",
               "--max-episode-steps", "200", "--no-progress"]
 
 
-def tiny_config(variant="teac", **overrides):
+def tiny_config(variant="paper", **overrides):
     """The tiny Hopper config, with ``overrides`` on top."""
     return make_config(variant, **{**TINY, **overrides})
 

@@ -13,7 +13,8 @@ def _config(variant="teac", **overrides):
 
 def test_labels_name_the_variant_and_only_the_settings_that_differ_between_its_runs():
     small = {"hidden": (16, 16), "total_steps": 600}
-    configs = [_config(seed=0, **small), _config(seed=1, **small),
+    configs = [_config(seed=0, dual_optimizer="sgd", **small),
+               _config(seed=1, dual_optimizer="sgd", **small),
                _config(seed=0, dual_optimizer="adam", **small), _config("sac", seed=0, **small)]
     assert run_labels(configs) == ["teac, dual_optimizer=sgd", "teac, dual_optimizer=sgd",
                                    "teac, dual_optimizer=adam", "sac"]
