@@ -45,9 +45,18 @@ def test_published_code_variant_sets_its_departures():
     assert c.old_logp_source == "independent-sample"
     assert c.actor_old_term is False
     assert c.dual_param == "log" and c.dual_optimizer == "adam"
-    paper = make_config("teac")
-    assert (paper.old_logp_source, paper.actor_old_term, paper.dual_param) == (
-        "same-action", True, "direct")
+    for name in ("teac", "paper"):
+        c = make_config(name)
+        assert (c.old_logp_source, c.actor_old_term, c.dual_param) == (
+            "same-action", True, "direct")
+
+
+def test_teac_is_the_papers_equations_with_adam_on_the_duals_and_paper_is_as_written():
+    teac, paper = make_config("teac").to_dict(), make_config("paper").to_dict()
+    differ = {k for k in teac if teac[k] != paper[k]}
+    assert differ == {"variant", "dual_optimizer"}
+    assert (teac["dual_optimizer"], paper["dual_optimizer"]) == ("adam", "sgd")
+    assert paper["target_kl"] == "sample" and paper["tau"] == 0.005
 
 
 def test_explicit_values_override_the_preset():

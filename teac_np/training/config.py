@@ -20,7 +20,9 @@ ETA_RULES = ("constant", "more", "gac")
 
 # Settings each variant implies. A variant is a preset: fields named here are set by it.
 VARIANT_PRESETS = {
-    "teac": {},  # TEAC's default (derivations/divergence.md); until chosen, the paper's
+    # TEAC's default: the paper's equations, with Adam on the projected duals (Eq. 47-49's
+    # gradients, a step that does not scale with one batch's KL; derivations/divergence.md)
+    "teac": {"dual_optimizer": "adam"},
     "paper": {},  # the paper exactly as written: Eq. 41 with one sample, Eq. 49's plain step
     "sac": {"alpha_init": 0.0, "learn_alpha": False},
     "trust-region": {"beta_init": 0.0, "learn_beta": False},
@@ -61,7 +63,7 @@ class TEACConfig:
     dual_param: str = "direct"
     """direct: step α, β and project onto [0, ∞) (Eq. 49); log: step log α, log β (published code)."""
     dual_optimizer: str = "sgd"
-    """sgd: the plain gradient step of Eq. 49; adam: Adam on the duals."""
+    """sgd: the plain gradient step of Eq. 49 (the paper's); adam: Adam on the duals (teac's default)."""
     lr_alpha: float = 1e-4
     """Learning rate ω_α of α (Table 1)."""
     lr_beta: float = 1e-3
