@@ -41,7 +41,7 @@ class TEACConfig:
 
     # --- the algorithm -------------------------------------------------------------------
     variant: str = "teac"
-    """Which algorithm: teac (TEAC's default), paper (exactly as written), sac, trust-region or published-code."""
+    """Which algorithm: teac (the paper's equations, Adam on the duals), paper (exactly as written), sac, trust-region or published-code."""
     gamma: float = 0.99
     """Discount γ (Table 1)."""
     tau: float = 0.005
