@@ -14,8 +14,8 @@ import typing
 
 from teac_np import __version__
 from teac_np.training.config import VARIANTS, TEACConfig, field_docs, make_config
+from teac_np.training.progress import EXIT_STOPPED
 
-EXIT_STOPPED = 130  # a run stopped by Ctrl-C before its last step (the shell's code for SIGINT)
 DESCRIPTION = ("Trust Entropy Actor-Critic (TEAC) in NumPy: train an agent, run sweeps of "
                "runs, evaluate a checkpoint, plot and summarize runs, time the update, check "
                "every gradient.")
@@ -219,7 +219,7 @@ def main(argv=None):
     except KeyboardInterrupt:  # before the training loop's own Ctrl-C handler is installed
         print(f"teac-np {args.command}: error: interrupted (Ctrl-C) before anything was "
               "saved", file=sys.stderr)
-        return 130
+        return EXIT_STOPPED
 
 
 def _one_line(exc):

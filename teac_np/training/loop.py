@@ -34,7 +34,7 @@ from teac_np.training.envs import (
 from teac_np.training.envs import set_rng_state_json as set_rng
 from teac_np.training.evaluate import deterministic_returns
 from teac_np.training.progress import LINE_EVERY, ProgressLines, install_sigint, progress_bar
-from teac_np.training.provenance import code_commit
+from teac_np.training.provenance import code_commit, recorded_commits
 from teac_np.training.replay import ReplayBuffer
 
 CSV_COLUMNS = ("step", "wall_time", "eval_return_mean", "eval_return_std", "train_return_recent",
@@ -200,13 +200,8 @@ class Trainer:
     def _write_config(self):
         """config.json: the config, the version, and every commit the run was made with."""
         path = self.out / "config.json"
-        commits = []
-        if path.exists() and self.t > 0:  # a resumed run keeps the commits it was made with
-            try:
-                commits = [c for c in json.loads(path.read_text()).get("code_commits", [])
-                           if isinstance(c, str)]
-            except (ValueError, AttributeError, OSError):
-                commits = []
+        # a resumed run keeps the commits it was made with
+        commits = recorded_commits(self.out) if self.t > 0 else []
         commit = code_commit()
         if commit is not None and commit not in commits:
             commits.append(commit)

@@ -7,6 +7,7 @@ import signal
 import time
 
 LINE_EVERY = 1000  # environment steps between two progress lines
+EXIT_STOPPED = 130  # a run stopped by Ctrl-C before its last step (the shell's code for SIGINT)
 
 
 def install_sigint(handler):

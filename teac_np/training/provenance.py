@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 from pathlib import Path
 
@@ -24,3 +25,12 @@ def code_commit(package_dir=PACKAGE_DIR):
     except (OSError, subprocess.SubprocessError):
         return None
     return f"{sha}+dirty" if dirty else sha
+
+
+def recorded_commits(run_dir):
+    """The commits a run's ``config.json`` lists (``[]`` when it has none or is unreadable)."""
+    try:
+        commits = json.loads((Path(run_dir) / "config.json").read_text()).get("code_commits", [])
+        return [c for c in commits if isinstance(c, str)]
+    except (OSError, ValueError, AttributeError, TypeError):
+        return []

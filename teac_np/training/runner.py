@@ -10,13 +10,13 @@ local pool (``sweep.py``) starts and watches the processes itself, a Ray task
 from __future__ import annotations
 
 import ctypes
-import json
 import os
 import signal
 import subprocess
 import sys
 
-EXIT_STOPPED = 130
+from teac_np.training.progress import EXIT_STOPPED
+
 _PR_SET_PDEATHSIG = 1
 
 
@@ -93,14 +93,6 @@ def outcome(returncode, stderr_tail, stopping):
 def last_error_line(text):
     lines = [ln for ln in text.strip().splitlines() if ln.strip()]
     return lines[-1].strip() if lines else ""
-
-
-def read_commits(run_dir):
-    try:
-        commits = json.loads((run_dir / "config.json").read_text()).get("code_commits", [])
-        return [c for c in commits if isinstance(c, str)]
-    except (OSError, ValueError, AttributeError):
-        return []
 
 
 def execute(run, run_dir):

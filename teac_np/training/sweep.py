@@ -19,12 +19,12 @@ import threading
 import time
 from pathlib import Path
 
+from teac_np.training.provenance import recorded_commits
 from teac_np.training.rundir import RunLock
 from teac_np.training.runner import (
     SweepError,
     last_error_line,
     outcome,
-    read_commits,
     start_run,
 )
 from teac_np.training.sweep_spec import SpecError, expand, load_spec
@@ -68,7 +68,7 @@ class Sweep:
         if error:
             entry["error"] = error
         entry.update(extra)
-        commits = read_commits(self.out / name)
+        commits = recorded_commits(self.out / name)
         if commits:
             entry["code_commits"] = commits
         self.save()
