@@ -117,6 +117,24 @@ def _poison_updates(trainer, after, poison):
     trainer.agent.update = wrapped
 
 
+def test_kl_over_tau_counts_every_update_since_the_last_evaluation(tmp_path):
+    # Scripted batch KLs: 10τ on the first block after each evaluation, 100τ once, else 0.
+    # TINY updates 150 times before the evaluation at step 300 and 300 times before 600.
+    trainer = Trainer(tiny_config(), tmp_path)
+    tau = trainer.config.tau
+
+    def script(info):
+        n = trainer.agent.n_updates
+        kl = 10 * tau if n <= 50 or 151 <= n <= 200 else 0.0
+        return {**info, "kl_exact": 100 * tau if n == 400 else kl}
+
+    _poison_updates(trainer, 0, script)
+    trainer.run(progress=False)
+    rows = progress_rows(tmp_path)
+    assert [float(r["kl_over_tau"]) for r in rows] == [50 / 150, 51 / 300]
+    assert [float(r["kl_exact_max"]) for r in rows] == [10 * tau, 100 * tau]
+
+
 def _assert_last_good_checkpoint(run_dir, step=300, updates=150):
     arrays, _ = checkpoint.load(run_dir / "checkpoint.npz")
     assert int(arrays["loop.counters"][0]) == step

@@ -39,9 +39,13 @@ from teac_np.training.replay import ReplayBuffer
 
 CSV_COLUMNS = ("step", "wall_time", "eval_return_mean", "eval_return_std", "train_return_recent",
                "critic_loss", "actor_loss", "alpha", "beta", "kl_estimate", "kl_exact",
-               "entropy", "eta", "q_mean", "v_mean", "dual_g", "updates")
+               "entropy", "eta", "q_mean", "v_mean", "dual_g", "updates", "kl_over_tau",
+               "kl_exact_max")
 DIAG_KEYS = ("critic_loss", "actor_loss", "alpha", "beta", "kl_estimate", "kl_exact", "entropy",
              "eta", "q_mean", "v_mean", "dual_g")
+# Counted over every update since the last evaluation (not only the last block); kept in
+# last_info, so a checkpoint taken between evaluations carries them and resume is exact.
+INTERVAL_KEYS = ("interval_updates", "interval_kl_over_tau", "interval_kl_exact_max")
 
 
 class TrainingError(RuntimeError):
@@ -144,6 +148,7 @@ class Trainer:
         cfg = self.config
         n_updates = int(round(cfg.update_every * cfg.updates_per_step))
         sums = dict.fromkeys(DIAG_KEYS, 0.0)
+        interval = {k: self.last_info.get(k, 0.0) for k in INTERVAL_KEYS}
         for _ in range(n_updates):
             info = self.agent.update(self.buffer.sample(cfg.batch_size, self.batch_rng))
             for key in DIAG_KEYS:
@@ -152,8 +157,12 @@ class Trainer:
                     raise TrainingError(f"{key} became {value} at step {self.t} (update "
                                         f"{self.agent.n_updates}); {self._kept()}")
                 sums[key] += value
+            interval["interval_updates"] += 1
+            interval["interval_kl_over_tau"] += float(info["kl_exact"] > cfg.tau)
+            interval["interval_kl_exact_max"] = max(interval["interval_kl_exact_max"],
+                                                    info["kl_exact"])
         self._check_parameters()
-        self.last_info = {k: v / n_updates for k, v in sums.items()}
+        self.last_info = {k: v / n_updates for k, v in sums.items()} | interval
         self.last_info["alpha"], self.last_info["beta"] = self.agent.alpha, self.agent.beta
 
     def _check_parameters(self):
@@ -183,7 +192,7 @@ class Trainer:
                "eval_return_std": std,
                "train_return_recent": float(np.mean(self.recent)) if self.recent else float("nan"),
                "updates": self.agent.n_updates,
-               **{k: info.get(k, float("nan")) for k in DIAG_KEYS}}
+               **{k: info.get(k, float("nan")) for k in DIAG_KEYS}, **self._interval_columns()}
         path = self.out / "progress.csv"
         new = not path.exists()
         with open(path, "a", newline="") as fh:
@@ -191,6 +200,16 @@ class Trainer:
             if new:
                 writer.writeheader()
             writer.writerow(row)
+
+    def _interval_columns(self):
+        """Of the updates since the last evaluation: the fraction whose batch exact
+        KL(π_θ‖π_θ̂) exceeded τ (the trust region binds) and the largest; then restart."""
+        info = self.last_info
+        n, nan = info.get("interval_updates", 0.0), float("nan")
+        columns = {"kl_over_tau": info.get("interval_kl_over_tau", 0.0) / n if n else nan,
+                   "kl_exact_max": info.get("interval_kl_exact_max", 0.0) if n else nan}
+        info.update(dict.fromkeys(INTERVAL_KEYS, 0.0))
+        return columns
 
     def _postfix(self):
         info = self.last_info
