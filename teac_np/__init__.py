@@ -24,8 +24,8 @@ Subpackages, each importing only those before it (``tests/test_layout.py``):
   could be), ``bench.peers`` (SB3, SBX and the matmul ceiling), ``bench.concurrent`` (N
   loops at once).
 * ``analysis``: ``analysis.runs`` (reading runs and sweeps), ``analysis.plotting``
-  (figures), ``analysis.summarize`` (the results table) and ``analysis.notebook`` (helpers
-  for the teaching notebooks).
+  (figures), ``analysis.summarize`` (the results table), ``analysis.binds`` (does the
+  trust region bind) and ``analysis.notebook`` (helpers for the teaching notebooks).
 
 ``cli`` is the ``teac-np`` command line.
 """

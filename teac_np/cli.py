@@ -1,4 +1,5 @@
-"""The ``teac-np`` command line: train, sweep, eval, plot, summarize, bench, gradcheck.
+"""The ``teac-np`` command line: train, sweep, eval, plot, summarize, binds, bench,
+gradcheck.
 
 Every field of :class:`teac_np.training.config.TEACConfig` is a ``train`` flag, with the field's
 docstring as its help and its default shown; flags left out take the variant's preset or
@@ -100,6 +101,12 @@ def build_parser():
     summ.add_argument("--by", nargs="+", metavar="FIELD", default=None,
                       help="group runs by these swept values or config fields")
 
+    binds = sub.add_parser("binds", help="does the trust region bind? (Markdown table)")
+    binds.add_argument("runs", nargs="+", metavar="DIR", help="run directories or sweeps")
+    binds.add_argument("--by", nargs="+", metavar="FIELD", default=None,
+                       help="group runs by these swept values or config fields (e.g. tau)")
+    binds.add_argument("--plot", metavar="FIG.png", help="also draw the figure")
+
     sub.add_parser("gradcheck", help="print the gradient-check report")
     return parser
 
@@ -195,6 +202,16 @@ def cmd_summarize(args):
     return 0
 
 
+def cmd_binds(args):
+    from teac_np.analysis.binds import binds, plot_binds
+
+    table = binds(args.runs, args.by)  # every input is read and checked before the figure
+    if args.plot:
+        plot_binds(args.runs, args.plot, args.by)
+    print(table)
+    return 0
+
+
 def cmd_gradcheck(args):
     from teac_np.checks import report
 
@@ -210,7 +227,7 @@ def main(argv=None):
     args = build_parser().parse_args(argv)
     handler = {"train": cmd_train, "eval": cmd_eval, "plot": cmd_plot, "bench": cmd_bench,
                "gradcheck": cmd_gradcheck, "sweep": cmd_sweep,
-               "summarize": cmd_summarize}[args.command]
+               "summarize": cmd_summarize, "binds": cmd_binds}[args.command]
     try:
         return handler(args)
     except (ValueError, EnvError, CheckpointError, TrainingError, SweepError, OSError) as exc:

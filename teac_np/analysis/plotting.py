@@ -33,6 +33,14 @@ def _band(ax, steps, values, label, color=None, scale="linear"):
     return line
 
 
+def check_writable(path):
+    """A one-line ValueError unless a figure can be written at ``path``."""
+    path = Path(path)
+    if path.is_dir() or not path.parent.is_dir() or not os.access(path.parent, os.W_OK):
+        raise ValueError(f"cannot write {path}: it is a directory, or {path.parent} is not a "
+                         "writable directory")
+
+
 def plot_runs(run_dirs, out, diagnostics_out=None, by=None):
     """Write the learning-curve figure to ``out`` and the diagnostics figure beside it;
     ``by`` names the fields that group the runs (:func:`teac_np.analysis.runs.group_runs`)."""
@@ -44,9 +52,7 @@ def plot_runs(run_dirs, out, diagnostics_out=None, by=None):
     out = Path(out)
     diagnostics_out = Path(diagnostics_out or out.with_name(out.stem + "_diagnostics.png"))
     for path in (out, diagnostics_out):
-        if path.is_dir() or not path.parent.is_dir() or not os.access(path.parent, os.W_OK):
-            raise ValueError(f"cannot write {path}: it is a directory, or {path.parent} is "
-                             "not a writable directory")
+        check_writable(path)
     groups = group_runs(run_dirs, by)
     env = ", ".join(dict.fromkeys(runs[0][2].get("env", "") for runs in groups.values()))
 
@@ -90,7 +96,8 @@ def plot_runs(run_dirs, out, diagnostics_out=None, by=None):
     for ax in axes[1]:
         ax.set_xlabel("environment steps")
     axes[0, 0].legend()
-    fig.suptitle(f"{env}: TEAC diagnostics, averaged over the updates before each evaluation")
+    fig.suptitle(f"{env}: TEAC diagnostics, averaged over the last block of updates "
+                 "before each evaluation")
     fig.tight_layout()
     fig.savefig(diagnostics_out, dpi=120)
     plt.close(fig)

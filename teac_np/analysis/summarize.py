@@ -19,13 +19,14 @@ WINDOW = (80_000, 100_000)
 DUAL_RANGE = (1e-3, 1e3)
 
 
-def describe(values, digits=0):
-    """'mean (min–max)' over the finite entries, with the count when some are missing."""
+def describe(values, digits=0, fmt=None):
+    """'mean (min–max)' over the finite entries, with the count when some are missing;
+    numbers as ``fmt`` (a format string) or with ``digits`` decimals."""
     v = np.asarray(values, dtype=float)
     finite = v[np.isfinite(v)]
     if finite.size == 0:
         return "—"
-    fmt = f"{{:.{digits}f}}"
+    fmt = fmt or f"{{:.{digits}f}}"
     text = f"{fmt.format(finite.mean())} ({fmt.format(finite.min())}–{fmt.format(finite.max())})"
     return text if finite.size == v.size else f"{text} [{finite.size} of {v.size} seeds]"
 
