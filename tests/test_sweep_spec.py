@@ -32,6 +32,14 @@ def test_zip_values_go_together_and_a_label_names_them():
     assert [(r.config.tau, r.config.lr_alpha) for r in runs] == [(0.005, 1e-4), (0.1, 1e-3)]
 
 
+def test_none_leaves_an_optional_field_to_its_rule_and_is_refused_elsewhere():
+    runs = expand({**BASE, "grid": {"eta": ["none", -2.0], "max_episode_steps": ["none", 500]}})
+    assert [(r.config.eta, r.config.max_episode_steps) for r in runs] == \
+        [(None, None), (None, 500), (-2.0, None), (-2.0, 500)]
+    with pytest.raises(SpecError, match="tau must be float, got 'none'"):
+        expand({**BASE, "grid": {"tau": ["none"]}})
+
+
 @pytest.mark.parametrize(("spec", "message"), [
     ({**BASE, "grid": {"taux": [1]}}, "unknown config field 'taux'"),
     ({"base": {"hiden": [8]}}, "unknown config field 'hiden'"),

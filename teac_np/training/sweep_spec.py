@@ -57,10 +57,8 @@ def _field_types():
 def _check_value(where, name, value, kind):
     """TOML value ``value`` for config field ``name``, as the field's type, or a SpecError."""
     kinds = [t for t in typing.get_args(kind) if t is not type(None)] or [kind]
-    if value is None or (isinstance(value, str) and value == "none" and type(None) in
-                         typing.get_args(kind)):
-        if type(None) in typing.get_args(kind):
-            return None
+    if value == "none" and type(None) in typing.get_args(kind):
+        return None  # TOML has no null: "none" leaves an optional field to its rule (eta)
     base = kinds[0]
     if name == "hidden":
         if not (isinstance(value, list) and value and all(type(v) is int for v in value)):
