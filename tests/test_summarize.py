@@ -74,6 +74,17 @@ def test_summarize_cli_default_groups_are_the_swept_values_without_the_seed(tmp_
     assert groups == ["tau=0.005", "tau=0.1", "tau=0.5"]
 
 
+def test_groups_by_a_field_come_in_the_order_of_its_values_numbers_by_value(tmp_path):
+    for tau in (10.0, 2.0, 0.5):
+        write_run(tmp_path / f"tau={tau}" / "seed=0", [1.0], tau=tau)
+    write_run(tmp_path / "other" / "seed=0", [1.0], tau=2.0)  # no swept tau: its config's
+    given = [tmp_path / "tau=10.0" / "seed=0", tmp_path / "other" / "seed=0",
+             tmp_path / "tau=0.5" / "seed=0", tmp_path / "tau=2.0" / "seed=0"]
+    groups = group_runs(given, by=["tau"])
+    assert list(groups) == ["tau=0.5", "tau=2.0", "tau=10.0"]  # as text, "10.0" < "2.0"
+    assert [run for run, _, _ in groups["tau=2.0"]] == given[1:2] + given[3:]
+
+
 def test_group_by_an_unknown_field_is_an_error_naming_it(tmp_path):
     sweep_tree(tmp_path)
     with pytest.raises(ValueError, match="--by gamma_x"):

@@ -132,15 +132,33 @@ def _labels_by(loaded, by):
     return labels
 
 
+def _value_order(run, by):
+    """Sort key of a run by the fields ``by``: numbers by value (τ = 0.005 before 0.01),
+    then text; the environment first, so each panel keeps the same order."""
+    run_dir, _, config = run
+    swept = swept_values(run_dir)
+    key = [(1, str(config.get("env")))]
+    for field in by:
+        value = swept.get(field, config.get(field))
+        try:
+            key.append((0, float(value)))
+        except (TypeError, ValueError):
+            key.append((1, str(value)))
+    return key
+
+
 def group_runs(run_dirs, by=None):
     """Runs grouped by the fields ``by`` (swept values or config fields), or by default by
     their swept values other than the seed (sweep runs) or :func:`run_labels`.
 
-    Returns ``{label: [(run_dir, progress, config), …]}`` in the order runs were given.
+    Returns ``{label: [(run_dir, progress, config), …]}``: with ``by``, groups in the order
+    of their values (numbers by value); otherwise in the order runs were given.
     """
     loaded = [(run, read_progress(run), read_config(run)) for run in run_dirs]
     if by:
         labels = _labels_by(loaded, by)
+        order = sorted(range(len(loaded)), key=lambda i: _value_order(loaded[i], by))
+        loaded, labels = [loaded[i] for i in order], [labels[i] for i in order]
     elif all(set(swept_values(run)) - {"seed"} for run, _, _ in loaded):
         labels = [", ".join(f"{k}={v}" for k, v in swept_values(run).items() if k != "seed")
                   for run, _, _ in loaded]
