@@ -10,7 +10,7 @@ import pytest
 
 from teac_np import cli
 from teac_np.analysis.binds import binding_fraction, binds, spearman
-from teac_np.training.loop import CSV_COLUMNS
+from teac_np.training.progress import CSV_COLUMNS
 from tests.test_summarize import table_rows
 
 

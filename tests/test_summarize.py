@@ -11,7 +11,7 @@ import pytest
 from teac_np import cli
 from teac_np.analysis.runs import find_runs, group_runs
 from teac_np.analysis.summarize import summarize
-from teac_np.training.loop import CSV_COLUMNS
+from teac_np.training.progress import CSV_COLUMNS
 
 
 def write_run(run_dir, returns, variant="teac", tau=0.005, total=100_000, alpha=1.0,

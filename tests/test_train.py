@@ -23,7 +23,8 @@ from teac_np import __version__
 from teac_np.training import checkpoint
 from teac_np.training import loop as train
 from teac_np.training.envs import EnvError
-from teac_np.training.loop import CSV_COLUMNS, Trainer, TrainingError
+from teac_np.training.loop import Trainer, TrainingError
+from teac_np.training.progress import CSV_COLUMNS
 
 
 def test_smoke_run_writes_config_progress_and_checkpoint(tmp_path):

@@ -1,7 +1,7 @@
 """The training loop: the published code's schedule around Algorithm 1, with exact resume.
 
 Run directory: ``config.json`` (resolved config and package version), ``progress.csv``
-(one row per evaluation, columns in :data:`CSV_COLUMNS`) and ``checkpoint.npz``.
+(one row per evaluation, columns in :data:`teac_np.training.progress.CSV_COLUMNS`) and ``checkpoint.npz``.
 One seed fixes everything: it is split (``numpy.random.SeedSequence.spawn``) into the
 generators for network initialisation (and the agent's policy noise), minibatches, random
 actions, the training environment and the evaluation environment.
@@ -9,7 +9,6 @@ actions, the training environment and the evaluation environment.
 
 from __future__ import annotations
 
-import csv
 import json
 import signal
 import time
@@ -33,19 +32,20 @@ from teac_np.training.envs import (
 )
 from teac_np.training.envs import set_rng_state_json as set_rng
 from teac_np.training.evaluate import deterministic_returns
-from teac_np.training.progress import LINE_EVERY, ProgressLines, install_sigint, progress_bar
+from teac_np.training.progress import (
+    CSV_COLUMNS,
+    DIAG_KEYS,
+    INTERVAL_KEYS,
+    LINE_EVERY,
+    ProgressLines,
+    append_row,
+    count_update,
+    install_sigint,
+    interval_columns,
+    progress_bar,
+)
 from teac_np.training.provenance import code_commit, recorded_commits
 from teac_np.training.replay import ReplayBuffer
-
-CSV_COLUMNS = ("step", "wall_time", "eval_return_mean", "eval_return_std", "train_return_recent",
-               "critic_loss", "actor_loss", "alpha", "beta", "kl_estimate", "kl_exact",
-               "entropy", "eta", "q_mean", "v_mean", "dual_g", "updates", "kl_over_tau",
-               "kl_exact_max")
-DIAG_KEYS = ("critic_loss", "actor_loss", "alpha", "beta", "kl_estimate", "kl_exact", "entropy",
-             "eta", "q_mean", "v_mean", "dual_g")
-# Counted over every update since the last evaluation (not only the last block); kept in
-# last_info, so a checkpoint taken between evaluations carries them and resume is exact.
-INTERVAL_KEYS = ("interval_updates", "interval_kl_over_tau", "interval_kl_exact_max")
 
 
 class TrainingError(RuntimeError):
@@ -157,10 +157,7 @@ class Trainer:
                     raise TrainingError(f"{key} became {value} at step {self.t} (update "
                                         f"{self.agent.n_updates}); {self._kept()}")
                 sums[key] += value
-            interval["interval_updates"] += 1
-            interval["interval_kl_over_tau"] += float(info["kl_exact"] > cfg.tau)
-            interval["interval_kl_exact_max"] = max(interval["interval_kl_exact_max"],
-                                                    info["kl_exact"])
+            count_update(interval, info["kl_exact"], cfg.tau)
         self._check_parameters()
         self.last_info = {k: v / n_updates for k, v in sums.items()} | interval
         self.last_info["alpha"], self.last_info["beta"] = self.agent.alpha, self.agent.beta
@@ -192,24 +189,8 @@ class Trainer:
                "eval_return_std": std,
                "train_return_recent": float(np.mean(self.recent)) if self.recent else float("nan"),
                "updates": self.agent.n_updates,
-               **{k: info.get(k, float("nan")) for k in DIAG_KEYS}, **self._interval_columns()}
-        path = self.out / "progress.csv"
-        new = not path.exists()
-        with open(path, "a", newline="") as fh:
-            writer = csv.DictWriter(fh, fieldnames=CSV_COLUMNS)
-            if new:
-                writer.writeheader()
-            writer.writerow(row)
-
-    def _interval_columns(self):
-        """Of the updates since the last evaluation: the fraction whose batch exact
-        KL(π_θ‖π_θ̂) exceeded τ (the trust region binds) and the largest; then restart."""
-        info = self.last_info
-        n, nan = info.get("interval_updates", 0.0), float("nan")
-        columns = {"kl_over_tau": info.get("interval_kl_over_tau", 0.0) / n if n else nan,
-                   "kl_exact_max": info.get("interval_kl_exact_max", 0.0) if n else nan}
-        info.update(dict.fromkeys(INTERVAL_KEYS, 0.0))
-        return columns
+               **{k: info.get(k, float("nan")) for k in DIAG_KEYS}, **interval_columns(info)}
+        append_row(self.out / "progress.csv", row)
 
     def _postfix(self):
         info = self.last_info

@@ -1,13 +1,53 @@
-"""What a training run shows while it runs: a tqdm bar, or plain progress lines for a sweep's
-driver, and the Ctrl-C flag that stops it at a step boundary."""
+"""What a training run shows while it runs and what it records: a tqdm bar, or plain progress
+lines for a sweep's driver, the Ctrl-C flag that stops it at a step boundary, and the rows of
+``progress.csv`` (one per evaluation, columns in :data:`CSV_COLUMNS`)."""
 
 from __future__ import annotations
 
+import csv
 import signal
 import time
 
 LINE_EVERY = 1000  # environment steps between two progress lines
 EXIT_STOPPED = 130  # a run stopped by Ctrl-C before its last step (the shell's code for SIGINT)
+
+CSV_COLUMNS = ("step", "wall_time", "eval_return_mean", "eval_return_std", "train_return_recent",
+               "critic_loss", "actor_loss", "alpha", "beta", "kl_estimate", "kl_exact",
+               "entropy", "eta", "q_mean", "v_mean", "dual_g", "updates", "kl_over_tau",
+               "kl_exact_max")
+DIAG_KEYS = ("critic_loss", "actor_loss", "alpha", "beta", "kl_estimate", "kl_exact", "entropy",
+             "eta", "q_mean", "v_mean", "dual_g")
+# Counted over every update since the last evaluation (not only the last block); kept in
+# last_info, so a checkpoint taken between evaluations carries them and resume is exact.
+INTERVAL_KEYS = ("interval_updates", "interval_kl_over_tau", "interval_kl_exact_max")
+
+
+def count_update(interval, kl_exact, tau):
+    """Add one update, whose batch exact KL was ``kl_exact``, to the ``INTERVAL_KEYS`` counts."""
+    interval["interval_updates"] += 1
+    interval["interval_kl_over_tau"] += float(kl_exact > tau)
+    interval["interval_kl_exact_max"] = max(interval["interval_kl_exact_max"], kl_exact)
+
+
+def interval_columns(info):
+    """Of the updates since the last evaluation: the fraction whose batch exact
+    KL(π_θ‖π_θ̂) exceeded τ (the trust region binds) and the largest; then the counts in
+    ``info`` restart."""
+    n, nan = info.get("interval_updates", 0.0), float("nan")
+    columns = {"kl_over_tau": info.get("interval_kl_over_tau", 0.0) / n if n else nan,
+               "kl_exact_max": info.get("interval_kl_exact_max", 0.0) if n else nan}
+    info.update(dict.fromkeys(INTERVAL_KEYS, 0.0))
+    return columns
+
+
+def append_row(path, row):
+    """Append one row to ``progress.csv``, with the header first if the file is new."""
+    new = not path.exists()
+    with open(path, "a", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=CSV_COLUMNS)
+        if new:
+            writer.writeheader()
+        writer.writerow(row)
 
 
 def install_sigint(handler):
