@@ -1,7 +1,8 @@
 """The training loop: the published code's schedule around Algorithm 1, with exact resume.
 
 Run directory: ``config.json`` (resolved config and package version), ``progress.csv``
-(one row per evaluation, columns in :data:`teac_np.training.progress.CSV_COLUMNS`) and ``checkpoint.npz``.
+(one row per evaluation, columns in :data:`teac_np.training.progress.CSV_COLUMNS`) and
+``checkpoint.npz``.
 One seed fixes everything: it is split (``numpy.random.SeedSequence.spawn``) into the
 generators for network initialisation (and the agent's policy noise), minibatches, random
 actions, the training environment and the evaluation environment.
