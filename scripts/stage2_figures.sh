@@ -11,18 +11,19 @@ default_tau=$(ls -d $R/figure1_hopper/variant=teac/seed=[012] 2>/dev/null || tru
 figure1=$(ls -d $R/figure1_hopper $R/figure1_walker_cheetah 2>/dev/null || true)
 if [ -n "$figure1" ]; then
   teac-np plot $figure1 --by variant --out $R/figure1.png
-  teac-np summarize $figure1 --by env variant > $R/figure1.md
+  teac-np summarize $figure1 --by variant --versus variant=sac > $R/figure1.md
 fi
 if [ -d $R/figure2_tau ]; then
   teac-np plot $R/figure2_tau $default_tau --by tau --out $R/figure2_tau.png
-  teac-np summarize $R/figure2_tau $default_tau --by tau > $R/figure2_tau.md
+  teac-np summarize $R/figure2_tau $default_tau --by tau --versus tau=0.005 > $R/figure2_tau.md
   teac-np binds $R/figure2_tau $default_tau --by tau --plot $R/figure2_binds.png \
     > $R/figure2_binds.md
 fi
 if [ -d $R/figure3_eta ]; then
   constant=$(ls -d $R/figure2_tau/tau=0.1 2>/dev/null || true)
   teac-np plot $R/figure3_eta $constant --by eta_rule --out $R/figure3_eta.png
-  teac-np summarize $R/figure3_eta $constant --by eta_rule > $R/figure3_eta.md
+  teac-np summarize $R/figure3_eta $constant --by eta_rule --versus eta_rule=constant \
+    > $R/figure3_eta.md
 fi
 if [ -d $R/figure1_hopper ]; then
   teac-np binds $R/figure1_hopper --by variant > $R/figure1_hopper_binds.md

@@ -100,6 +100,9 @@ def build_parser():
     summ.add_argument("runs", nargs="+", metavar="DIR", help="run directories or sweeps")
     summ.add_argument("--by", nargs="+", metavar="FIELD", default=None,
                       help="group runs by these swept values or config fields")
+    summ.add_argument("--versus", metavar="GROUP", default=None,
+                      help="compare every group's 80k-100k mean with this group's (a "
+                      "bootstrap interval of the difference), e.g. 'variant=sac'")
 
     binds = sub.add_parser("binds", help="does the trust region bind? (Markdown table)")
     binds.add_argument("runs", nargs="+", metavar="DIR", help="run directories or sweeps")
@@ -198,7 +201,7 @@ def cmd_sweep(args):
 def cmd_summarize(args):
     from teac_np.analysis.summarize import summarize
 
-    print(summarize(args.runs, args.by))
+    print(summarize(args.runs, args.by, args.versus))
     return 0
 
 

@@ -10,7 +10,7 @@ import pytest
 
 from teac_np import cli
 from teac_np.analysis.runs import find_runs, group_runs
-from teac_np.analysis.summarize import summarize
+from teac_np.analysis.summarize import bootstrap_difference, summarize
 from teac_np.training.progress import CSV_COLUMNS
 
 
@@ -83,6 +83,40 @@ def test_groups_by_a_field_come_in_the_order_of_its_values_numbers_by_value(tmp_
     groups = group_runs(given, by=["tau"])
     assert list(groups) == ["tau=0.5", "tau=2.0", "tau=10.0"]  # as text, "10.0" < "2.0"
     assert [run for run, _, _ in groups["tau=2.0"]] == given[1:2] + given[3:]
+
+
+def test_bootstrap_difference_is_the_mean_difference_with_a_95_percent_interval():
+    diff, low, high = bootstrap_difference([1.0, 2.0, 3.0, np.nan], [0.0, 0.0])
+    assert diff == 2.0 and 1.0 <= low < 2.0 < high <= 3.0  # resampled means lie in [1, 3]
+    assert bootstrap_difference([5.0, 5.0], [2.0]) == (3.0, 3.0, 3.0)
+    assert all(np.isnan(bootstrap_difference([np.nan], [1.0])))
+    rng = np.random.default_rng(7)
+    a, b = rng.normal(1.0, 1.0, 400), rng.normal(0.0, 1.0, 400)
+    diff, low, high = bootstrap_difference(a, b)
+    half = 1.96 * np.sqrt(a.var() / a.size + b.var() / b.size)  # the normal approximation
+    assert abs((high - low) / 2 - half) < 0.05 * half
+    assert abs((low + high) / 2 - diff) < 0.1 * half
+
+
+def test_summarize_versus_adds_the_difference_from_one_group(tmp_path, capsys):
+    sweep_tree(tmp_path)
+    rows = {r["group"]: r for r in table_rows(summarize([tmp_path], ["tau"], "tau=0.005"))}
+    column = "80k–100k minus tau=0.005 (95% bootstrap)"
+    assert rows["tau=0.005"][column] == "—"
+    # scores 1900+10·seed against 900+10·seed, seeds 0 and 1: each resampled mean is one of
+    # three values, and both extremes (-10 and +10 from 1000) have chance 1/16 > 2.5%
+    assert rows["tau=0.1"][column] == "+1000 (+990 to +1010)"
+    assert rows["tau=0.5"][column] == "—"  # stopped at 44k: no 80k–100k score
+    write_run(tmp_path / "walker" / "tau=0.005" / "seed=0", [5.0] * 25, tau=0.005)
+    write_run(tmp_path / "walker" / "tau=0.1" / "seed=0", [7.0] * 25, tau=0.1)
+    for path in (tmp_path / "walker").rglob("config.json"):  # another environment
+        path.write_text(path.read_text().replace("Hopper-v5", "Walker2d-v5"))
+    rows = {r["group"]: r for r in table_rows(summarize([tmp_path], ["tau"], "tau=0.005"))}
+    assert rows["Walker2d-v5: tau=0.1"][column] == "+2 (+2 to +2)"  # its own env's tau=0.005
+    assert rows["Hopper-v5: tau=0.1"][column] == "+1000 (+990 to +1010)"
+    assert cli.main(["summarize", str(tmp_path), "--by", "tau", "--versus", "tau=9"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--versus tau=9: no such group" in err
 
 
 def test_group_by_an_unknown_field_is_an_error_naming_it(tmp_path):

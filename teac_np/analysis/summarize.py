@@ -5,7 +5,10 @@ steps (mean and min–max over seeds); the mean over seeds of each run's evaluat
 averaged over 80k–100k (a run counts only if it has every evaluation in that window);
 runs that stopped early (a sweep's runs still to be resumed are marked "going" and not
 counted); runs whose learned α or β left [1e-3, 1e3]; env-steps/s; the last step each run
-reached.
+reached. With ``versus``, one more: the group's 80k–100k mean minus that group's, with a
+95% percentile-bootstrap interval (each group's seeds resampled on their own), the
+honest size of a difference between a few seeds. A run that stopped early has no score and
+is left out of it (the "stopped early" column counts it).
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ from teac_np.analysis.runs import aligned, find_runs, group_runs, sweep_state
 MARKS = (50_000, 100_000)
 WINDOW = (80_000, 100_000)
 DUAL_RANGE = (1e-3, 1e3)
+RESAMPLES = 10_000  # bootstrap resamples (a fixed seed: the table is the same every time)
 
 
 def describe(values, digits=0, fmt=None):
@@ -57,6 +61,25 @@ def duals_left_range(runs, low=DUAL_RANGE[0], high=DUAL_RANGE[1]):
     return either, above, below
 
 
+def bootstrap_difference(a, b, resamples=RESAMPLES, seed=0):
+    """``(mean(a) − mean(b), low, high)``: the difference of the means of the finite entries
+    and its 95% percentile-bootstrap interval, each sample resampled with replacement on
+    its own; NaNs when either has no finite entry."""
+    a, b = (np.asarray(v, dtype=float) for v in (a, b))
+    a, b = a[np.isfinite(a)], b[np.isfinite(b)]
+    if not a.size or not b.size:
+        return float("nan"), float("nan"), float("nan")
+    rng = np.random.default_rng(seed)
+    means = [v[rng.integers(0, v.size, (resamples, v.size))].mean(axis=1) for v in (a, b)]
+    low, high = np.percentile(means[0] - means[1], [2.5, 97.5])
+    return float(a.mean() - b.mean()), float(low), float(high)
+
+
+def _scores(runs):
+    steps, values = aligned(runs, "eval_return_mean")
+    return window_means(steps, values)
+
+
 def row(label, runs, marks):
     steps, values = aligned(runs, "eval_return_mean")
     cells = [label, str(len(runs))]
@@ -85,9 +108,16 @@ def _in_progress(run, prog, config):
         prog["step"][-1] < config.get("total_steps", 0)
 
 
-def summarize(paths, by=None):
-    """The table (a Markdown string) of the runs in or below ``paths``, grouped by ``by``."""
+def summarize(paths, by=None, versus=None):
+    """The table (a Markdown string) of the runs in or below ``paths``, grouped by ``by``;
+    ``versus`` names the group every other is compared with (on each environment its own,
+    when the runs span several)."""
     groups = group_runs(find_runs(paths), by)
+    references = {label: _reference(label, runs, versus, groups)
+                  for label, runs in groups.items()} if versus is not None else {}
+    if versus is not None and not any(references.values()):
+        raise ValueError(f"--versus {versus}: no such group; the groups are "
+                         f"{', '.join(groups)}")
     all_steps, _ = aligned([m for members in groups.values() for m in members],
                            "eval_return_mean")
     marks = []
@@ -97,6 +127,31 @@ def summarize(paths, by=None):
     head = ["group", "seeds", *(f"return at {m:,}" if m else "return at —" for m in marks),
             "evaluations 80k–100k, mean over seeds", "stopped early",
             "α or β left [1e-3, 1e3]", "env-steps/s", "last step reached"]
+    if versus is not None:
+        head.append(f"80k–100k minus {versus} (95% bootstrap)")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    lines += [row(label, runs, marks) for label, runs in groups.items()]
+    for label, runs in groups.items():
+        line = row(label, runs, marks)
+        if versus is not None:
+            ref = references[label]
+            cell = "—" if ref in (None, label) else _versus_cell(_scores(runs),
+                                                                 _scores(groups[ref]))
+            line += f" {cell} |"
+        lines.append(line)
     return "\n".join(lines)
+
+
+def _reference(label, runs, versus, groups):
+    """The group ``label`` is compared with: ``versus``, or on several environments the
+    group ``"<its env>: <versus>"``; None when there is none."""
+    for candidate in (versus, f"{runs[0][2].get('env')}: {versus}"):
+        if candidate in groups:
+            return candidate
+    return None
+
+
+def _versus_cell(scores, reference):
+    diff, low, high = bootstrap_difference(scores, reference)
+    if not np.isfinite(diff):
+        return "—"
+    return f"{diff:+.0f} ({low:+.0f} to {high:+.0f})"
