@@ -2,29 +2,36 @@
 # The figures and tables of stage 2 (issue: does TEAC beat SAC?), from the committed CSVs.
 #   bash scripts/stage2_figures.sh
 # Figure 2's tau = 0.005 is Figure 1's teac runs of seeds 0-2, and Figure 3's constant rule
-# is Figure 2's tau = 0.1; each part is drawn from the runs committed so far.
+# is Figure 2's tau = 0.1; each part is drawn from the runs committed so far, and a table is
+# replaced only when its command succeeds.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 R=results
-default_tau=$(ls -d $R/figure1_hopper/variant=teac/seed=[012] 2>/dev/null || true)
 
+table() {  # table OUT.md COMMAND...: write COMMAND's output to OUT.md if it succeeds
+  local out=$1
+  shift
+  "$@" > "$out.tmp" && mv "$out.tmp" "$out"
+}
+
+default_tau=$(ls -d $R/figure1_hopper/variant=teac/seed=[012] 2>/dev/null || true)
+constant=$(ls -d $R/figure2_tau/tau=0.1 2>/dev/null || true)
 figure1=$(ls -d $R/figure1_hopper $R/figure1_walker_cheetah 2>/dev/null || true)
+
 if [ -n "$figure1" ]; then
   teac-np plot $figure1 --by variant --out $R/figure1.png
-  teac-np summarize $figure1 --by variant --versus variant=sac > $R/figure1.md
+  table $R/figure1.md teac-np summarize $figure1 --by variant --versus variant=sac
+  table $R/figure1_binds.md teac-np binds $figure1 --by variant
 fi
 if [ -d $R/figure2_tau ]; then
+  versus=${default_tau:+--versus tau=0.005}
   teac-np plot $R/figure2_tau $default_tau --by tau --out $R/figure2_tau.png
-  teac-np summarize $R/figure2_tau $default_tau --by tau --versus tau=0.005 > $R/figure2_tau.md
-  teac-np binds $R/figure2_tau $default_tau --by tau --plot $R/figure2_binds.png \
-    > $R/figure2_binds.md
+  table $R/figure2_tau.md teac-np summarize $R/figure2_tau $default_tau --by tau $versus
+  table $R/figure2_binds.md teac-np binds $R/figure2_tau $default_tau --by tau \
+    --plot $R/figure2_binds.png
 fi
 if [ -d $R/figure3_eta ]; then
-  constant=$(ls -d $R/figure2_tau/tau=0.1 2>/dev/null || true)
+  versus=${constant:+--versus eta_rule=constant}
   teac-np plot $R/figure3_eta $constant --by eta_rule --out $R/figure3_eta.png
-  teac-np summarize $R/figure3_eta $constant --by eta_rule --versus eta_rule=constant \
-    > $R/figure3_eta.md
-fi
-if [ -d $R/figure1_hopper ]; then
-  teac-np binds $R/figure1_hopper --by variant > $R/figure1_hopper_binds.md
+  table $R/figure3_eta.md teac-np summarize $R/figure3_eta $constant --by eta_rule $versus
 fi

@@ -101,8 +101,8 @@ def build_parser():
     summ.add_argument("--by", nargs="+", metavar="FIELD", default=None,
                       help="group runs by these swept values or config fields")
     summ.add_argument("--versus", metavar="GROUP", default=None,
-                      help="compare every group's 80k-100k mean with this group's (a "
-                      "bootstrap interval of the difference), e.g. 'variant=sac'")
+                      help="compare every group's 80k-100k mean with this group's (Welch's "
+                      "95%% t interval of the difference), e.g. 'variant=sac'")
 
     binds = sub.add_parser("binds", help="does the trust region bind? (Markdown table)")
     binds.add_argument("runs", nargs="+", metavar="DIR", help="run directories or sweeps")

@@ -14,11 +14,12 @@ from teac_np.training.progress import CSV_COLUMNS
 from tests.test_summarize import table_rows
 
 
-def write_bind_run(run_dir, fraction, alpha, kl_max, ret, tau=0.005):
-    """25 evaluations 4k apart; updates start after the first (150, then 4,000 per row)."""
+def write_bind_run(run_dir, fraction, alpha, kl_max, ret, tau=0.005, learn_alpha=True):
+    """25 evaluations 4k apart; updates start after the first (150, then 4,000 per row);
+    ``fraction``, ``alpha`` and ``kl_max`` give row k's values."""
     run_dir.mkdir(parents=True)
     config = {"variant": "teac", "tau": tau, "seed": 0, "total_steps": 100_000,
-              "env": "Hopper-v5", "learn_alpha": True, "learn_beta": True}
+              "env": "Hopper-v5", "learn_alpha": learn_alpha, "learn_beta": True}
     (run_dir / "config.json").write_text(json.dumps({"config": config}))
     with open(run_dir / "progress.csv", "w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=CSV_COLUMNS)
@@ -27,7 +28,7 @@ def write_bind_run(run_dir, fraction, alpha, kl_max, ret, tau=0.005):
             row = dict.fromkeys(CSV_COLUMNS, 0.0)
             updates = 0 if k == 0 else 150 + 4_000 * (k - 1)
             row.update(step=4_000 * (k + 1), wall_time=k + 1.0, eval_return_mean=ret,
-                       alpha=alpha, updates=updates, kl_exact_max=kl_max if k else "nan",
+                       alpha=alpha(k), updates=updates, kl_exact_max=kl_max(k) if k else "nan",
                        kl_over_tau=fraction(k) if k else "nan")
             writer.writerow(row)
 
@@ -52,13 +53,17 @@ def test_spearman_is_one_for_any_increasing_map_and_handles_ties():
 
 
 def test_binds_table_reports_fractions_kl_alpha_return_and_correlations(tmp_path):
-    # tau=0.001 binds on every update early and on none after 80k; tau=1 never binds
+    # tau=0.001 exceeds on every update early and on none after 80k; tau=1 never does and
+    # its α falls to 0; a SAC run (α not learned) is in the table but not the correlations
     early = lambda k: 1.0 if k < 20 else 0.0  # noqa: E731  rows 20..24 are steps 84k..100k
     for seed, ret in enumerate((900.0, 1000.0)):
-        write_bind_run(tmp_path / "tau=0.001" / f"seed={seed}", early, 5.0 + seed, 0.5, ret,
-                       tau=0.001)
-        write_bind_run(tmp_path / "tau=1.0" / f"seed={seed}", lambda k: 0.0, 0.01, 0.02,
-                       ret + 1000, tau=1.0)
+        write_bind_run(tmp_path / "tau=0.001" / f"seed={seed}", early,
+                       lambda k, s=seed: 1.0 + k * (4 + s) / 24,  # last: 5 and 6
+                       lambda k: 0.5 if k == 3 else 0.01, ret, tau=0.001)
+        write_bind_run(tmp_path / "tau=1.0" / f"seed={seed}", lambda k: 0.0,
+                       lambda k: max(0.0, 1.0 - k / 10), lambda k: 0.02, ret + 1000, tau=1.0)
+    write_bind_run(tmp_path / "tau=2.0" / "seed=0", lambda k: 0.0, lambda k: 0.0,
+                   lambda k: 0.02, 5000.0, tau=2.0, learn_alpha=False)
     text = binds([tmp_path], by=["tau"])
     rows = {r["group"]: r for r in table_rows(text.split("\n\n")[0])}
     updates = np.diff([0] + [0 if k == 0 else 150 + 4_000 * (k - 1) for k in range(25)])
@@ -71,14 +76,19 @@ def test_binds_table_reports_fractions_kl_alpha_return_and_correlations(tmp_path
     assert small["α at the last evaluation"] == "5.5 (5–6)"
     assert small["evaluations 80k–100k, mean over seeds"] == "950 (900–1000)"
     assert rows["tau=1.0"]["updates with exact KL > τ"] == "0.0% (0.0%–0.0%)"
-    # return ranks [0, 1, 2, 3]; binding ranks [2.5, 2.5, 0.5, 0.5]: r = -4/√20 = -0.894;
-    # α = [5, 6, 0.01, 0.01] ranks [2, 3, 0.5, 0.5]: r = -3.5/√22.5 = -0.738
-    assert "with the binding fraction, over 4 runs: -0.89" in text
-    assert "with log α, over 4 runs: -0.74" in text
+    assert rows["tau=1.0"]["α at the last evaluation"] == "0 (0–0)"
+    assert rows["tau=2.0"]["seeds"] == "1"
+    # the 4 runs that learn α: return ranks [0, 1, 2, 3]; exceeding ranks [2.5, 2.5, 0.5,
+    # 0.5]: r = -4/√20 = -0.894; α = [5, 6, 0, 0] ranks [2, 3, 0.5, 0.5]: r = -3.5/√22.5
+    assert "with the fraction of updates with exact KL > τ, over the 4 runs that learn α " \
+        "(pooled across groups): -0.89" in text
+    assert "with α at the last evaluation, over the 4 runs that learn α (pooled across " \
+        "groups): -0.74" in text
 
 
 def test_binds_cli_prints_the_table_draws_the_figure_and_refuses_bad_input(tmp_path, capsys):
-    write_bind_run(tmp_path / "runs" / "tau=0.1" / "seed=0", lambda k: 0.25, 1.0, 0.3, 500.0)
+    write_bind_run(tmp_path / "runs" / "tau=0.1" / "seed=0", lambda k: 0.25, lambda k: 1.0,
+                   lambda k: 0.3, 500.0)
     fig = tmp_path / "binds.png"
     assert cli.main(["binds", str(tmp_path / "runs"), "--plot", str(fig)]) == 0
     assert "| tau=0.1 | 1 | 25.0% (25.0%–25.0%)" in capsys.readouterr().out

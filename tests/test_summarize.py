@@ -7,10 +7,11 @@ import json
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from teac_np import cli
 from teac_np.analysis.runs import find_runs, group_runs
-from teac_np.analysis.summarize import bootstrap_difference, summarize
+from teac_np.analysis.summarize import summarize, welch_interval
 from teac_np.training.progress import CSV_COLUMNS
 
 
@@ -85,35 +86,53 @@ def test_groups_by_a_field_come_in_the_order_of_its_values_numbers_by_value(tmp_
     assert [run for run, _, _ in groups["tau=2.0"]] == given[1:2] + given[3:]
 
 
-def test_bootstrap_difference_is_the_mean_difference_with_a_95_percent_interval():
-    diff, low, high = bootstrap_difference([1.0, 2.0, 3.0, np.nan], [0.0, 0.0])
-    assert diff == 2.0 and 1.0 <= low < 2.0 < high <= 3.0  # resampled means lie in [1, 3]
-    assert bootstrap_difference([5.0, 5.0], [2.0]) == (3.0, 3.0, 3.0)
-    assert all(np.isnan(bootstrap_difference([np.nan], [1.0])))
-    rng = np.random.default_rng(7)
-    a, b = rng.normal(1.0, 1.0, 400), rng.normal(0.0, 1.0, 400)
-    diff, low, high = bootstrap_difference(a, b)
-    half = 1.96 * np.sqrt(a.var() / a.size + b.var() / b.size)  # the normal approximation
-    assert abs((high - low) / 2 - half) < 0.05 * half
-    assert abs((low + high) / 2 - diff) < 0.1 * half
+def test_welch_interval_matches_the_textbook_formula():
+    # a = [1, 2, 3], b = [0, 0, 1]: variances 1 and 1/3, se² = 1/3 + 1/9 = 4/9, and the
+    # Welch–Satterthwaite df = (4/9)² / ((1/3)²/2 + (1/9)²/2) = 3.2
+    diff, low, high = welch_interval([1.0, 2.0, 3.0, np.nan], [0.0, 0.0, 1.0])
+    half = stats.t.ppf(0.975, 3.2) * 2 / 3
+    assert diff == pytest.approx(5 / 3)
+    assert (low, high) == (pytest.approx(5 / 3 - half), pytest.approx(5 / 3 + half))
+    assert welch_interval([5.0, 5.0], [2.0, 2.0])[0] == 3.0  # no spread: no interval
+    assert np.isnan(welch_interval([5.0, 5.0], [2.0, 2.0])[1])
+    assert welch_interval([5.0, 6.0], [2.0])[0] == 3.5  # one seed: no interval
+    assert np.isnan(welch_interval([5.0, 6.0], [2.0])[1])
+
+
+def test_welch_interval_covers_the_true_difference_95_percent_of_the_time_at_3_seeds():
+    rng = np.random.default_rng(11)
+    trials, hits = 2000, 0
+    for _ in range(trials):
+        a, b = rng.normal(10.0, 1.0, 3), rng.normal(0.0, 3.0, 3)  # unequal variances
+        _, low, high = welch_interval(a, b)
+        hits += low <= 10.0 <= high
+    # (a percentile bootstrap of the same data covers about 79%: see the README)
+    assert 0.935 <= hits / trials <= 0.985, hits / trials
 
 
 def test_summarize_versus_adds_the_difference_from_one_group(tmp_path, capsys):
     sweep_tree(tmp_path)
     rows = {r["group"]: r for r in table_rows(summarize([tmp_path], ["tau"], "tau=0.005"))}
-    column = "80k–100k minus tau=0.005 (95% bootstrap)"
-    assert rows["tau=0.005"][column] == "—"
-    # scores 1900+10·seed against 900+10·seed, seeds 0 and 1: each resampled mean is one of
-    # three values, and both extremes (-10 and +10 from 1000) have chance 1/16 > 2.5%
-    assert rows["tau=0.1"][column] == "+1000 (+990 to +1010)"
-    assert rows["tau=0.5"][column] == "—"  # stopped at 44k: no 80k–100k score
-    write_run(tmp_path / "walker" / "tau=0.005" / "seed=0", [5.0] * 25, tau=0.005)
-    write_run(tmp_path / "walker" / "tau=0.1" / "seed=0", [7.0] * 25, tau=0.1)
-    for path in (tmp_path / "walker").rglob("config.json"):  # another environment
-        path.write_text(path.read_text().replace("Hopper-v5", "Walker2d-v5"))
+    column = "80k–100k minus tau=0.005 (95% Welch t interval)"
+    assert rows["tau=0.005"][column] == "reference"
+    # scores 1900 and 1910 against 900 and 910: se = √(50/2 + 50/2) = √50, df = 2
+    half = stats.t.ppf(0.975, 2) * np.sqrt(50)
+    assert rows["tau=0.1"][column] == f"+1000 ({1000 - half:+.0f} to {1000 + half:+.0f}; " \
+        "2 vs 2 seeds)"
+    assert rows["tau=0.5"][column] == "— (0 vs 2 seeds)"  # stopped at 44k: no score
+    for seed, (low, high) in enumerate(((5.0, 7.0), (6.0, 9.0))):  # two more environments
+        write_run(tmp_path / "walker" / "tau=0.005" / f"seed={seed}", [low] * 25, tau=0.005)
+        write_run(tmp_path / "walker" / "tau=0.1" / f"seed={seed}", [high] * 25, tau=0.1)
+    write_run(tmp_path / "cheetah" / "tau=0.1" / "seed=0", [1.0] * 25, tau=0.1)
+    for env, folder in (("Walker2d-v5", "walker"), ("HalfCheetah-v5", "cheetah")):
+        for path in (tmp_path / folder).rglob("config.json"):
+            path.write_text(path.read_text().replace("Hopper-v5", env))
     rows = {r["group"]: r for r in table_rows(summarize([tmp_path], ["tau"], "tau=0.005"))}
-    assert rows["Walker2d-v5: tau=0.1"][column] == "+2 (+2 to +2)"  # its own env's tau=0.005
-    assert rows["Hopper-v5: tau=0.1"][column] == "+1000 (+990 to +1010)"
+    assert list(rows)[:3] == ["HalfCheetah-v5: tau=0.1", "Hopper-v5: tau=0.005",
+                              "Hopper-v5: tau=0.1"]  # environment first, then τ by value
+    assert rows["Walker2d-v5: tau=0.1"][column].startswith("+2 (")  # 8 - 5.5: its own env's
+    assert rows["Hopper-v5: tau=0.1"][column].startswith("+1000 (")
+    assert rows["HalfCheetah-v5: tau=0.1"][column] == "no such group here"
     assert cli.main(["summarize", str(tmp_path), "--by", "tau", "--versus", "tau=9"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--versus tau=9: no such group" in err

@@ -118,18 +118,33 @@ def _poison_updates(trainer, after, poison):
     trainer.agent.update = wrapped
 
 
-def test_kl_over_tau_counts_every_update_since_the_last_evaluation(tmp_path):
-    # Scripted batch KLs: 10τ on the first block after each evaluation, 100τ once, else 0.
-    # TINY updates 150 times before the evaluation at step 300 and 300 times before 600.
-    trainer = Trainer(tiny_config(), tmp_path)
+def _scripted_kl(trainer):
+    """Batch KLs by update number: 10τ on the first block after each evaluation, exactly τ
+    (not above it) on updates 201-250, 100τ at update 220, 0 otherwise. TINY updates 150
+    times before the evaluation at step 300 and 300 times more before 600."""
     tau = trainer.config.tau
 
     def script(info):
         n = trainer.agent.n_updates
-        kl = 10 * tau if n <= 50 or 151 <= n <= 200 else 0.0
-        return {**info, "kl_exact": 100 * tau if n == 400 else kl}
+        kl = 10 * tau if n <= 50 or 151 <= n <= 200 else tau if 201 <= n <= 250 else 0.0
+        return {**info, "kl_exact": 100 * tau if n == 220 else kl}
 
     _poison_updates(trainer, 0, script)
+
+
+@pytest.mark.parametrize("stop", [None, 410])
+def test_kl_over_tau_counts_every_update_since_the_last_evaluation(tmp_path, stop):
+    # stop=410: Ctrl-C after update 250 (the blocks at steps 350 and 400), then resume; the
+    # counts of updates 151-250 must survive in the checkpoint
+    trainer = Trainer(tiny_config(), tmp_path)
+    tau = trainer.config.tau
+    _scripted_kl(trainer)
+    if stop is not None:
+        _raise_sigint_after(trainer, stop)
+        trainer.run(progress=False)
+        assert trainer.t == stop and trainer.agent.n_updates == 250
+        trainer = train.resume(tmp_path)
+        _scripted_kl(trainer)
     trainer.run(progress=False)
     rows = progress_rows(tmp_path)
     assert [float(r["kl_over_tau"]) for r in rows] == [50 / 150, 51 / 300]

@@ -4,13 +4,16 @@ The trust region of Eq. 4 asks E_s KL(π_θ‖π_θ̂) ≤ τ. Each row of ``pro
 over every update since the previous row, the fraction whose batch exact KL exceeded τ
 (``kl_over_tau``) and the largest batch exact KL (``kl_exact_max``); ``updates`` is the
 running count of updates. Per run this module weighs the rows by their updates to get the
-fraction of all of the run's updates at which the bound was exceeded, and the same for the
+fraction of all of the run's updates at which the batch KL exceeded τ, and the same for the
 updates after 80k steps. It reads α at the last evaluation and the 80k–100k return of
-:mod:`teac_np.analysis.summarize`. Over all runs it reports Spearman's rank correlation of
-that return with the binding fraction and with log α.
+:mod:`teac_np.analysis.summarize`. Over the runs that learn α, pooled across groups, it
+reports Spearman's rank correlation of that return with the exceeding fraction and with
+the last α. Pooled across τ, a correlation mostly tells the groups apart.
 
-When the bound binds, Eq. 49 raises α, and α pulls the policy back towards π_θ̂. When it
-is slack, α decays towards 0 and the update is SAC's with a small KL penalty.
+A batch KL above τ is not yet the bound binding: when the constraint holds with equality on
+average, about half the batches exceed it. The fraction reads as: near 0, the bound is slack
+(Eq. 49 then drives α to 0 and the update is SAC's); near ½, it is active; near 1, it is
+violated most of the time and α keeps rising.
 """
 
 from __future__ import annotations
@@ -83,9 +86,10 @@ def binds(paths, by=None):
         numbers = [run_numbers(prog) for _, prog, _ in runs]
         steps, values = aligned(runs, "eval_return_mean")
         score = window_means(steps, values)
-        returns += score.tolist()
-        fractions += [n["binds"] for n in numbers]
-        alphas += [n["alpha"] for n in numbers]
+        learned = [config.get("learn_alpha", True) for _, _, config in runs]
+        returns += [v for v, keep in zip(score.tolist(), learned, strict=True) if keep]
+        fractions += [n["binds"] for n, keep in zip(numbers, learned, strict=True) if keep]
+        alphas += [n["alpha"] for n, keep in zip(numbers, learned, strict=True) if keep]
         cells = [label, str(len(runs)),
                  describe([100 * n["binds"] for n in numbers], fmt="{:.1f}%"),
                  describe([100 * n["binds_late"] for n in numbers], fmt="{:.1f}%"),
@@ -93,12 +97,12 @@ def binds(paths, by=None):
                  describe([n["alpha"] for n in numbers], fmt="{:.3g}"),
                  describe(score)]
         lines.append("| " + " | ".join(cells) + " |")
-    log_alpha = np.log(np.where(np.asarray(alphas) > 0, alphas, np.nan))
-    for name, values in (("the binding fraction", fractions), ("log α", log_alpha)):
+    for name, values in (("the fraction of updates with exact KL > τ", fractions),
+                         ("α at the last evaluation", alphas)):
         rho, n = spearman(returns, values)
         text = f"{rho:+.2f}" if np.isfinite(rho) else "— (fewer than 3 runs, or no spread)"
         lines.append(f"\nSpearman rank correlation of the 80k–100k return with {name}, over "
-                     f"{n} runs: {text}")
+                     f"the {n} runs that learn α (pooled across groups): {text}")
     return "\n".join(lines)
 
 
@@ -110,19 +114,20 @@ def plot_binds(paths, out, by=None):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from teac_np.analysis.plotting import _band, check_writable
+    from teac_np.analysis.plotting import band, check_writable
 
     check_writable(out)
     groups = group_runs(find_runs(paths), by)
     fig, axes = plt.subplots(2, 2, figsize=(11, 7.5))
     (ax_frac, ax_alpha), (ax_kl, ax_ret) = axes
-    for label, runs in groups.items():
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for number, (label, runs) in enumerate(groups.items()):
+        color = colors[number % len(colors)]
         steps, frac = aligned(runs, "kl_over_tau")
-        line = _band(ax_frac, steps, 100 * frac, label)
-        color = line.get_color()
-        _band(ax_alpha, *aligned(runs, "alpha"), label, color=color, scale="symlog")
+        band(ax_frac, steps, 100 * frac, label, color=color)
+        band(ax_alpha, *aligned(runs, "alpha"), label, color=color, scale="symlog")
         steps, kl = aligned(runs, "kl_exact_max")
-        _band(ax_kl, steps, np.where(kl > 0, kl, np.nan), label, color=color, scale="log")
+        band(ax_kl, steps, np.where(kl > 0, kl, np.nan), label, color=color, scale="log")
         tau = runs[0][2].get("tau")
         if tau is not None:
             ax_kl.axhline(tau, ls="--", lw=1, color=color)
@@ -138,7 +143,8 @@ def plot_binds(paths, out, by=None):
         ax.grid(alpha=0.3)
     ax_ret.set_xlabel("updates with batch exact KL > τ, whole run (%)")
     ax_ret.set_ylabel("evaluation return, mean over 80k–100k")
-    ax_ret.set_title("each run: return against how often the bound was exceeded", fontsize=10)
+    ax_ret.set_title("each run: return against how often the batch KL exceeded τ",
+                     fontsize=10)
     ax_ret.grid(alpha=0.3)
     ax_frac.legend(fontsize=7)
     fig.suptitle("Does the trust region bind? Mean over seeds, min–max shaded")

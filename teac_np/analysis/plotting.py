@@ -16,9 +16,12 @@ import numpy as np
 from teac_np.analysis.runs import aligned, group_runs
 
 
-def _band(ax, steps, values, label, color=None, scale="linear"):
+def band(ax, steps, values, label, color=None, scale="linear"):
+    """Mean over runs with the min–max shaded; None (nothing drawn) when no run logged it."""
     reached = np.isfinite(values).sum(axis=0)
     keep = reached > 0
+    if not keep.any():
+        return None
     steps, values = steps[keep], values[:, keep]
     n_full = int(np.sum(np.isfinite(values[:, -1]))) if values.size else 0
     note = f"n={len(values)}" + (f", {len(values) - n_full} stopped early"
@@ -62,7 +65,7 @@ def plot_runs(run_dirs, out, diagnostics_out=None, by=None):
         for label, runs in groups.items():
             if runs[0][2].get("env", "") == env_id:
                 steps, values = aligned(runs, "eval_return_mean")
-                _band(ax, steps, values, label.removeprefix(f"{env_id}: "))
+                band(ax, steps, values, label.removeprefix(f"{env_id}: "))
         ax.set_xlabel("environment steps")
         ax.set_ylabel("average evaluation return")
         ax.set_title(f"{env_id}: mean over seeds, min–max shaded")
@@ -83,7 +86,9 @@ def plot_runs(run_dirs, out, diagnostics_out=None, by=None):
             steps, values = aligned(runs, column)
             if scale == "log":
                 values = np.where(np.isfinite(values), np.maximum(values, 1e-12), np.nan)
-            line = _band(ax, steps, values, variant, scale=scale)
+            line = band(ax, steps, values, variant, scale=scale)
+            if line is None:
+                continue
             if column == "kl_exact":
                 tau = runs[0][2].get("tau")
                 if tau is not None:

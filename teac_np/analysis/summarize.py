@@ -5,10 +5,9 @@ steps (mean and min–max over seeds); the mean over seeds of each run's evaluat
 averaged over 80k–100k (a run counts only if it has every evaluation in that window);
 runs that stopped early (a sweep's runs still to be resumed are marked "going" and not
 counted); runs whose learned α or β left [1e-3, 1e3]; env-steps/s; the last step each run
-reached. With ``versus``, one more: the group's 80k–100k mean minus that group's, with a
-95% percentile-bootstrap interval (each group's seeds resampled on their own), the
-honest size of a difference between a few seeds. A run that stopped early has no score and
-is left out of it (the "stopped early" column counts it).
+reached. With ``versus``, one more: the group's 80k–100k mean minus that group's, with
+Welch's 95% t interval and the seeds on each side (:func:`welch_interval`). A run that
+stopped early has no score and is left out of it (the "stopped early" column counts it).
 """
 
 from __future__ import annotations
@@ -20,7 +19,6 @@ from teac_np.analysis.runs import aligned, find_runs, group_runs, sweep_state
 MARKS = (50_000, 100_000)
 WINDOW = (80_000, 100_000)
 DUAL_RANGE = (1e-3, 1e3)
-RESAMPLES = 10_000  # bootstrap resamples (a fixed seed: the table is the same every time)
 
 
 def describe(values, digits=0, fmt=None):
@@ -61,18 +59,23 @@ def duals_left_range(runs, low=DUAL_RANGE[0], high=DUAL_RANGE[1]):
     return either, above, below
 
 
-def bootstrap_difference(a, b, resamples=RESAMPLES, seed=0):
+def welch_interval(a, b, confidence=0.95):
     """``(mean(a) − mean(b), low, high)``: the difference of the means of the finite entries
-    and its 95% percentile-bootstrap interval, each sample resampled with replacement on
-    its own; NaNs when either has no finite entry."""
+    and its Welch t interval (unequal variances, Welch–Satterthwaite degrees of freedom);
+    NaNs when either side has fewer than 2 finite entries or neither varies.
+
+    Welch's interval keeps its coverage at 3–5 seeds under normal returns; a percentile
+    bootstrap of so few seeds covers much less than 95% (the README gives the simulation).
+    """
+    from scipy import stats
+
     a, b = (np.asarray(v, dtype=float) for v in (a, b))
     a, b = a[np.isfinite(a)], b[np.isfinite(b)]
-    if not a.size or not b.size:
-        return float("nan"), float("nan"), float("nan")
-    rng = np.random.default_rng(seed)
-    means = [v[rng.integers(0, v.size, (resamples, v.size))].mean(axis=1) for v in (a, b)]
-    low, high = np.percentile(means[0] - means[1], [2.5, 97.5])
-    return float(a.mean() - b.mean()), float(low), float(high)
+    nan = float("nan")
+    if a.size < 2 or b.size < 2 or (a.var() == 0 and b.var() == 0):
+        return (float(a.mean() - b.mean()) if a.size and b.size else nan), nan, nan
+    interval = stats.ttest_ind(a, b, equal_var=False).confidence_interval(confidence)
+    return float(a.mean() - b.mean()), float(interval.low), float(interval.high)
 
 
 def _scores(runs):
@@ -128,14 +131,14 @@ def summarize(paths, by=None, versus=None):
             "evaluations 80k–100k, mean over seeds", "stopped early",
             "α or β left [1e-3, 1e3]", "env-steps/s", "last step reached"]
     if versus is not None:
-        head.append(f"80k–100k minus {versus} (95% bootstrap)")
+        head.append(f"80k–100k minus {versus} (95% Welch t interval)")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for label, runs in groups.items():
         line = row(label, runs, marks)
         if versus is not None:
             ref = references[label]
-            cell = "—" if ref in (None, label) else _versus_cell(_scores(runs),
-                                                                 _scores(groups[ref]))
+            cell = ("no such group here" if ref is None else "reference" if ref == label
+                    else _versus_cell(_scores(runs), _scores(groups[ref])))
             line += f" {cell} |"
         lines.append(line)
     return "\n".join(lines)
@@ -151,7 +154,9 @@ def _reference(label, runs, versus, groups):
 
 
 def _versus_cell(scores, reference):
-    diff, low, high = bootstrap_difference(scores, reference)
-    if not np.isfinite(diff):
-        return "—"
-    return f"{diff:+.0f} ({low:+.0f} to {high:+.0f})"
+    n = int(np.isfinite(scores).sum()), int(np.isfinite(reference).sum())
+    diff, low, high = welch_interval(scores, reference)
+    seeds = f"{n[0]} vs {n[1]} seeds"
+    if not np.isfinite(low):
+        return f"— ({seeds})" if not np.isfinite(diff) else f"{diff:+.0f} (no interval; {seeds})"
+    return f"{diff:+.0f} ({low:+.0f} to {high:+.0f}; {seeds})"

@@ -151,7 +151,8 @@ def check_counters(arrays, capacity, path):
 
 
 def last_info(meta, path):
-    """The diagnostics of the last update block recorded in the metadata, as floats."""
+    """The diagnostics of the last update block, and the counts of the updates since the last
+    evaluation (``progress.INTERVAL_KEYS``), recorded in the metadata, as floats."""
     try:
         return {str(k): float(v) for k, v in dict(meta.get("last_info", {})).items()}
     except (TypeError, ValueError) as exc:
@@ -165,7 +166,11 @@ def truncate_progress(path, step, columns):
         return
     text = path.read_text()
     lines = text.splitlines(keepends=True)
-    if not lines or next(csv.reader([lines[0]])) != list(columns):
+    header = next(csv.reader([lines[0]])) if lines else []
+    if header and header == list(columns)[:len(header)] and len(header) < len(columns):
+        raise RunDirError(f"{path} was written by an older teac-np (its header lacks "
+                          f"{', '.join(columns[len(header):])}); resume it with that version")
+    if header != list(columns):
         raise RunDirError(f"{path} does not start with the header {','.join(columns)}")
     keep = [lines[0] if lines[0].endswith("\n") else lines[0] + "\n"]
     for number, line in enumerate(lines[1:], start=2):
