@@ -10,6 +10,7 @@ import pytest
 from scipy import stats
 
 from teac_np import cli
+from teac_np.analysis.plotting import numeric_values
 from teac_np.analysis.runs import find_runs, group_runs
 from teac_np.analysis.summarize import summarize, welch_interval
 from teac_np.training.progress import CSV_COLUMNS
@@ -155,6 +156,20 @@ def test_plot_by_field_writes_both_figures(tmp_path, capsys):
     assert cli.main(["plot", str(tmp_path / "sw"), "--by", "tau", "--out", str(out)]) == 0
     assert out.stat().st_size > 10_000
     assert (tmp_path / "fig_diagnostics.png").exists()
+    # by a numeric field: a second row, each seed's 80k-100k score against τ
+    groups = group_runs(find_runs([tmp_path / "sw"]), ["tau"])
+    assert numeric_values(groups, ["tau"]) == {"tau=0.005": 0.005, "tau=0.1": 0.1,
+                                               "tau=0.5": 0.5}
+    assert numeric_values(group_runs(find_runs([tmp_path / "sw"]), ["variant"]),
+                          ["variant"]) is None
+    assert _png_size(out)[1] == 2 * 4.2 * 120  # two rows of 4.2 inches at 120 dpi
+    assert cli.main(["plot", str(tmp_path / "sw"), "--by", "variant", "--out", str(out)]) == 0
+    assert _png_size(out)[1] == 4.2 * 120
+
+
+def _png_size(path):
+    header = path.read_bytes()[16:24]  # the IHDR chunk: width, height
+    return int.from_bytes(header[:4], "big"), int.from_bytes(header[4:], "big")
 
 
 def test_readme_results_table_is_what_summarize_prints_from_the_committed_csvs():

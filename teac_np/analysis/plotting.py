@@ -13,7 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from teac_np.analysis.runs import aligned, group_runs
+from teac_np.analysis.runs import aligned, group_runs, swept_values
+from teac_np.analysis.summarize import WINDOW, window_means
 
 
 def band(ax, steps, values, label, color=None, scale="linear"):
@@ -44,9 +45,51 @@ def check_writable(path):
                          "writable directory")
 
 
+def numeric_values(groups, by):
+    """Each group's value of the one field ``by`` names, when every value is a number
+    (a hyperparameter sweep such as ``--by tau``); otherwise None."""
+    if not by or len(by) != 1:
+        return None
+    values = {}
+    for label, runs in groups.items():
+        run_dir, _, config = runs[0]
+        try:
+            values[label] = float(swept_values(run_dir).get(by[0], config.get(by[0])))
+        except (TypeError, ValueError):
+            return None
+    return values
+
+
+def _score_panel(ax, env_id, groups, numbers, colors, field):
+    """Each seed's mean evaluation over 80k–100k against the field's value, means joined."""
+    xs, means = [], []
+    for label, runs in groups.items():
+        if label not in colors:
+            continue
+        steps, values = aligned(runs, "eval_return_mean")
+        scores = window_means(steps, values)
+        x = numbers[label]
+        ax.scatter([x] * len(scores), scores, color=colors[label], s=18, alpha=0.8)
+        if np.isfinite(scores).any():
+            xs.append(x)
+            means.append(np.nanmean(scores))
+    order = np.argsort(xs)
+    ax.plot(np.asarray(xs)[order], np.asarray(means)[order], color="black", lw=1,
+            label="mean over the seeds that finished")
+    if xs and min(xs) > 0 and max(xs) >= 10 * min(xs):
+        ax.set_xscale("log")
+    ax.set_xlabel(field)
+    ax.set_ylabel(f"evaluations {WINDOW[0] // 1000}k–{WINDOW[1] // 1000}k, mean")
+    ax.set_title(f"{env_id}: each seed (dots) and the mean (line)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+
+
 def plot_runs(run_dirs, out, diagnostics_out=None, by=None):
     """Write the learning-curve figure to ``out`` and the diagnostics figure beside it;
-    ``by`` names the fields that group the runs (:func:`teac_np.analysis.runs.group_runs`)."""
+    ``by`` names the fields that group the runs (:func:`teac_np.analysis.runs.group_runs`).
+    Grouped by one numeric field, the figure gains a row: each seed's 80k–100k score
+    against the field's value."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -60,12 +103,19 @@ def plot_runs(run_dirs, out, diagnostics_out=None, by=None):
     env = ", ".join(dict.fromkeys(runs[0][2].get("env", "") for runs in groups.values()))
 
     envs = list(dict.fromkeys(runs[0][2].get("env", "") for runs in groups.values()))
-    fig, axes = plt.subplots(1, len(envs), figsize=(6.4 * len(envs), 4.2), squeeze=False)
-    for ax, env_id in zip(axes[0], envs, strict=True):
+    numbers = numeric_values(groups, by)
+    rows = 1 if numbers is None else 2
+    fig, axes = plt.subplots(rows, len(envs), figsize=(6.4 * len(envs), 4.2 * rows),
+                             squeeze=False)
+    for column, (ax, env_id) in enumerate(zip(axes[0], envs, strict=True)):
+        colors = {}
         for label, runs in groups.items():
             if runs[0][2].get("env", "") == env_id:
                 steps, values = aligned(runs, "eval_return_mean")
-                band(ax, steps, values, label.removeprefix(f"{env_id}: "))
+                line = band(ax, steps, values, label.removeprefix(f"{env_id}: "))
+                colors[label] = None if line is None else line.get_color()
+        if numbers is not None:
+            _score_panel(axes[1, column], env_id, groups, numbers, colors, by[0])
         ax.set_xlabel("environment steps")
         ax.set_ylabel("average evaluation return")
         ax.set_title(f"{env_id}: mean over seeds, min–max shaded")
