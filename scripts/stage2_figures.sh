@@ -14,23 +14,31 @@ table() {  # table OUT.md COMMAND...: write COMMAND's output to OUT.md if it suc
   "$@" > "$out.tmp" && mv "$out.tmp" "$out"
 }
 
-default_tau=$(ls -d $R/figure1_hopper/variant=teac/seed=[012] 2>/dev/null || true)
-constant=$(ls -d $R/figure2_tau/tau=0.1 2>/dev/null || true)
-figure1=$(ls -d $R/figure1_hopper $R/figure1_walker_cheetah 2>/dev/null || true)
+with_runs() {  # the arguments that hold at least one run (a progress.csv in or below them)
+  for dir in "$@"; do
+    [ -n "$(find "$dir" -name progress.csv -print -quit 2>/dev/null)" ] && echo "$dir"
+  done
+  return 0
+}
+
+default_tau=$(with_runs $R/figure1_hopper/variant=teac/seed=0 $R/figure1_hopper/variant=teac/seed=1 \
+  $R/figure1_hopper/variant=teac/seed=2)
+constant=$(with_runs $R/figure2_tau/tau=0.1)
+figure1=$(with_runs $R/figure1_hopper $R/figure1_walker_cheetah)
 
 if [ -n "$figure1" ]; then
   teac-np plot $figure1 --by variant --out $R/figure1.png
   table $R/figure1.md teac-np summarize $figure1 --by variant --versus variant=sac
   table $R/figure1_binds.md teac-np binds $figure1 --by variant
 fi
-if [ -d $R/figure2_tau ]; then
+if [ -n "$(with_runs $R/figure2_tau)" ]; then
   versus=${default_tau:+--versus tau=0.005}
   teac-np plot $R/figure2_tau $default_tau --by tau --out $R/figure2_tau.png
   table $R/figure2_tau.md teac-np summarize $R/figure2_tau $default_tau --by tau $versus
   table $R/figure2_binds.md teac-np binds $R/figure2_tau $default_tau --by tau \
     --plot $R/figure2_binds.png
 fi
-if [ -d $R/figure3_eta ]; then
+if [ -n "$(with_runs $R/figure3_eta)" ]; then
   versus=${constant:+--versus eta_rule=constant}
   teac-np plot $R/figure3_eta $constant --by eta_rule --out $R/figure3_eta.png
   table $R/figure3_eta.md teac-np summarize $R/figure3_eta $constant --by eta_rule $versus
