@@ -7,11 +7,11 @@ import json
 
 import numpy as np
 import pytest
+from helpers_analysis import table_rows
 
 from teac_np import cli
 from teac_np.analysis.binds import binding_fraction, binds, spearman
 from teac_np.training.progress import CSV_COLUMNS
-from tests.test_summarize import table_rows
 
 
 def write_bind_run(run_dir, fraction, alpha, kl_max, ret, tau=0.005, learn_alpha=True):

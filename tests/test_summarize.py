@@ -7,6 +7,7 @@ import json
 
 import numpy as np
 import pytest
+from helpers_analysis import table_rows
 from scipy import stats
 
 from teac_np import cli
@@ -42,13 +43,6 @@ def sweep_tree(root):
             returns = steps / 100 + (1000 if tau == 0.1 else 0) + 10 * seed
             write_run(root / f"tau={tau}" / f"seed={seed}", returns.tolist(), tau=tau)
     write_run(root / "tau=0.5" / "seed=0", [50.0] * 11, tau=0.5, alpha=2e3)  # stopped at 44k
-
-
-def table_rows(text):
-    lines = text.strip().splitlines()
-    head = [c.strip() for c in lines[0].strip("|").split("|")]
-    return [dict(zip(head, (c.strip() for c in ln.strip("|").split("|")), strict=True))
-            for ln in lines[2:]]
 
 
 def test_summarize_groups_by_swept_value_and_reports_each_column(tmp_path):
