@@ -4,7 +4,10 @@
 
 Copies ``sweep.json`` and, of every finished or failed run, ``config.json`` and
 ``progress.csv`` (the files that are committed; checkpoints and replay buffers never are).
-Runs still pending, running or stopped are left for a later copy.
+Runs still pending, running or stopped are left for a later copy. A run whose
+``config.json`` does not list the environments it was made in (code before they were
+recorded) gets an ``environment.json`` of this machine's libraries and CPU: run this on
+the machine, and in the session, that made the run.
 """
 
 from __future__ import annotations
@@ -13,6 +16,8 @@ import json
 import shutil
 import sys
 from pathlib import Path
+
+from teac_np.training.provenance import environment, recorded_environments
 
 
 def collect(sweep_dir, dest):
@@ -28,6 +33,11 @@ def collect(sweep_dir, dest):
         for file in ("config.json", "progress.csv"):
             if (sweep_dir / name / file).exists():
                 shutil.copy2(sweep_dir / name / file, dest / name / file)
+        record_file = dest / name / "environment.json"
+        if not recorded_environments(dest / name) and not record_file.exists():
+            record_file.write_text(json.dumps({"environment": environment(), "recorded_by":
+                                               "scripts/collect_sweep.py, on the machine that "
+                                               "made the run"}, indent=2) + "\n")
         copied.append(f"{name} ({entry['state']})")
     return copied
 

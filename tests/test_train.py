@@ -20,7 +20,7 @@ from helpers_train import (
 )
 
 from teac_np import __version__
-from teac_np.training import checkpoint
+from teac_np.training import checkpoint, provenance
 from teac_np.training import loop as train
 from teac_np.training.envs import EnvError
 from teac_np.training.loop import Trainer, TrainingError
@@ -33,6 +33,9 @@ def test_smoke_run_writes_config_progress_and_checkpoint(tmp_path):
     assert saved["teac_np_version"] == __version__
     assert saved["config"] == trainer.config.to_dict()
     assert saved["config"]["eta"] is None and saved["config"]["gamma"] == 0.99  # resolved
+    env = saved["environments"][0]
+    assert len(saved["environments"]) == 1 and env == provenance.environment()
+    assert env["numpy"] == np.__version__ and env["mujoco"] and env["gymnasium"]
     rows = progress_rows(tmp_path)
     assert tuple(rows[0]) == CSV_COLUMNS
     assert [int(r["step"]) for r in rows] == [300, 600]
@@ -89,6 +92,8 @@ def test_resume_is_bit_exact(tmp_path, case):
     resumed.run(progress=False)
     assert resumed.t == straight.t == TINY["total_steps"]
     assert_same_state(straight, resumed)
+    split_config = json.loads((tmp_path / "split" / "config.json").read_text())
+    assert split_config["environments"] == [provenance.environment()]  # kept, not repeated
     a, b = progress_numbers(tmp_path / "straight"), progress_numbers(tmp_path / "split")
     assert a.shape == b.shape
     mismatch = np.argwhere(~((a == b) | (np.isnan(a) & np.isnan(b))))

@@ -45,7 +45,12 @@ from teac_np.training.progress import (
     interval_columns,
     progress_bar,
 )
-from teac_np.training.provenance import code_commit, recorded_commits
+from teac_np.training.provenance import (
+    code_commit,
+    environment,
+    recorded_commits,
+    recorded_environments,
+)
 from teac_np.training.replay import ReplayBuffer
 
 
@@ -199,15 +204,19 @@ class Trainer:
                 "beta": f"{self.agent.beta:.3g}", "kl": f"{info.get('kl_exact', float('nan')):.2e}"}
 
     def _write_config(self):
-        """config.json: the config, the version, and every commit the run was made with."""
+        """config.json: the config, the version, and every commit and environment (libraries,
+        CPU) the run was made with."""
         path = self.out / "config.json"
         # a resumed run keeps the commits it was made with
         commits = recorded_commits(self.out) if self.t > 0 else []
         commit = code_commit()
         if commit is not None and commit not in commits:
             commits.append(commit)
+        environments = recorded_environments(self.out) if self.t > 0 else []
+        if environment() not in environments:
+            environments.append(environment())
         data = {"config": self.config.to_dict(), "teac_np_version": __version__,
-                "code_commits": commits}
+                "code_commits": commits, "environments": environments}
         path.write_text(json.dumps(data, indent=2) + "\n")
 
     # --- checkpoints ---------------------------------------------------------------------

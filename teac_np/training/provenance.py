@@ -1,4 +1,10 @@
-"""Which code made a run: the git commit of the package's checkout, if it is one."""
+"""Which code made a run, and on what: the git commit of the package's checkout, if it is
+one, and the libraries and CPU whose floating point the numbers depend on.
+
+The same commit and seed give the same numbers only with the same NumPy (and its OpenBLAS,
+whose kernels depend on the CPU), MuJoCo and Gymnasium: a different version changes the
+last bits of a matrix product or a simulation step, and training amplifies them.
+"""
 
 from __future__ import annotations
 
@@ -32,5 +38,49 @@ def recorded_commits(run_dir):
     try:
         commits = json.loads((Path(run_dir) / "config.json").read_text()).get("code_commits", [])
         return [c for c in commits if isinstance(c, str)]
+    except (OSError, ValueError, AttributeError, TypeError):
+        return []
+
+
+def environment():
+    """Python, NumPy, OpenBLAS (version and the kernel it chose for this CPU), MuJoCo,
+    Gymnasium and the CPU model: what a run's numbers depend on besides the code."""
+    import platform
+    from importlib import metadata
+
+    import numpy  # noqa: F401  (loads its OpenBLAS, so threadpoolctl can see it)
+    from threadpoolctl import threadpool_info
+
+    def version(name):
+        try:
+            return metadata.version(name)
+        except metadata.PackageNotFoundError:
+            return None
+
+    blas = next((i for i in threadpool_info() if i.get("user_api") == "blas"), {})
+    return {"python": platform.python_version(), "numpy": version("numpy"),
+            "blas": f"{blas.get('internal_api')} {blas.get('version')} "
+                    f"({blas.get('architecture')})" if blas else None,
+            "mujoco": version("mujoco"), "gymnasium": version("gymnasium"),
+            "cpu": _cpu_model()}
+
+
+def _cpu_model():
+    import platform
+
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or None
+
+
+def recorded_environments(run_dir):
+    """The environments a run's ``config.json`` lists (``[]`` when none or unreadable)."""
+    try:
+        envs = json.loads((Path(run_dir) / "config.json").read_text()).get("environments", [])
+        return [e for e in envs if isinstance(e, dict)]
     except (OSError, ValueError, AttributeError, TypeError):
         return []
