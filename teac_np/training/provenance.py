@@ -35,11 +35,7 @@ def code_commit(package_dir=PACKAGE_DIR):
 
 def recorded_commits(run_dir):
     """The commits a run's ``config.json`` lists (``[]`` when it has none or is unreadable)."""
-    try:
-        commits = json.loads((Path(run_dir) / "config.json").read_text()).get("code_commits", [])
-        return [c for c in commits if isinstance(c, str)]
-    except (OSError, ValueError, AttributeError, TypeError):
-        return []
+    return _recorded(run_dir, "code_commits", str)
 
 
 def environment():
@@ -79,8 +75,13 @@ def _cpu_model():
 
 def recorded_environments(run_dir):
     """The environments a run's ``config.json`` lists (``[]`` when none or unreadable)."""
+    return _recorded(run_dir, "environments", dict)
+
+
+def _recorded(run_dir, key, kind):
+    """The entries of type ``kind`` of the list ``key`` in a run's ``config.json``."""
     try:
-        envs = json.loads((Path(run_dir) / "config.json").read_text()).get("environments", [])
-        return [e for e in envs if isinstance(e, dict)]
+        entries = json.loads((Path(run_dir) / "config.json").read_text()).get(key, [])
+        return [e for e in entries if isinstance(e, kind)]
     except (OSError, ValueError, AttributeError, TypeError):
         return []
