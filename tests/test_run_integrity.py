@@ -145,13 +145,13 @@ def test_csv_cut_mid_line_and_rows_after_the_checkpoint_are_dropped(run):
 
 def test_a_csv_of_an_older_version_is_named_as_such_and_kept(run, capsys):
     path = run / "progress.csv"
-    old = [",".join(line.split(",")[:-2]) for line in path.read_text().splitlines()]
+    old = [",".join(line.split(",")[:-3]) for line in path.read_text().splitlines()]
     path.write_text("\n".join(old) + "\n")  # the 17 columns before kl_over_tau
     before = path.read_text()
     assert cli.main(["train", "--resume", str(run), "--steps", "600", "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "written by an older teac-np" in err
-    assert "kl_over_tau, kl_exact_max" in err and path.read_text() == before
+    assert "kl_over_tau, kl_exact_max, critic_loss_max" in err and path.read_text() == before
 
 
 def test_resume_flags(run, capsys):

@@ -125,20 +125,22 @@ def _poison_updates(trainer, after, poison):
 
 def _scripted_kl(trainer):
     """Batch KLs by update number: 10τ on the first block after each evaluation, exactly τ
-    (not above it) on updates 201-250, 100τ at update 220, 0 otherwise. TINY updates 150
-    times before the evaluation at step 300 and 300 times more before 600."""
+    (not above it) on updates 201-250, 100τ at update 220, 0 otherwise; critic losses of
+    n/1000 at update n, but 7 at update 120 and 9 at update 230. TINY updates 150 times
+    before the evaluation at step 300 and 300 times more before 600."""
     tau = trainer.config.tau
 
     def script(info):
         n = trainer.agent.n_updates
         kl = 10 * tau if n <= 50 or 151 <= n <= 200 else tau if 201 <= n <= 250 else 0.0
-        return {**info, "kl_exact": 100 * tau if n == 220 else kl}
+        loss = {120: 7.0, 230: 9.0}.get(n, n / 1000)
+        return {**info, "kl_exact": 100 * tau if n == 220 else kl, "critic_loss": loss}
 
     _poison_updates(trainer, 0, script)
 
 
 @pytest.mark.parametrize("stop", [None, 410])
-def test_kl_over_tau_counts_every_update_since_the_last_evaluation(tmp_path, stop):
+def test_kl_over_tau_and_the_maxima_count_every_update_since_the_last_evaluation(tmp_path, stop):
     # stop=410: Ctrl-C after update 250 (the blocks at steps 350 and 400), then resume; the
     # counts of updates 151-250 must survive in the checkpoint
     trainer = Trainer(tiny_config(), tmp_path)
@@ -154,6 +156,7 @@ def test_kl_over_tau_counts_every_update_since_the_last_evaluation(tmp_path, sto
     rows = progress_rows(tmp_path)
     assert [float(r["kl_over_tau"]) for r in rows] == [50 / 150, 51 / 300]
     assert [float(r["kl_exact_max"]) for r in rows] == [10 * tau, 100 * tau]
+    assert [float(r["critic_loss_max"]) for r in rows] == [7.0, 9.0]
 
 
 def _assert_last_good_checkpoint(run_dir, step=300, updates=150):

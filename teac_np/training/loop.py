@@ -163,7 +163,7 @@ class Trainer:
                     raise TrainingError(f"{key} became {value} at step {self.t} (update "
                                         f"{self.agent.n_updates}); {self._kept()}")
                 sums[key] += value
-            count_update(interval, info["kl_exact"], cfg.tau)
+            count_update(interval, info, cfg.tau)
         self._check_parameters()
         self.last_info = {k: v / n_updates for k, v in sums.items()} | interval
         self.last_info["alpha"], self.last_info["beta"] = self.agent.alpha, self.agent.beta

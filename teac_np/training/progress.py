@@ -14,28 +14,34 @@ EXIT_STOPPED = 130  # a run stopped by Ctrl-C before its last step (the shell's 
 CSV_COLUMNS = ("step", "wall_time", "eval_return_mean", "eval_return_std", "train_return_recent",
                "critic_loss", "actor_loss", "alpha", "beta", "kl_estimate", "kl_exact",
                "entropy", "eta", "q_mean", "v_mean", "dual_g", "updates", "kl_over_tau",
-               "kl_exact_max")
+               "kl_exact_max", "critic_loss_max")
 DIAG_KEYS = ("critic_loss", "actor_loss", "alpha", "beta", "kl_estimate", "kl_exact", "entropy",
              "eta", "q_mean", "v_mean", "dual_g")
 # Counted over every update since the last evaluation (not only the last block); kept in
 # last_info, so a checkpoint taken between evaluations carries them and resume is exact.
-INTERVAL_KEYS = ("interval_updates", "interval_kl_over_tau", "interval_kl_exact_max")
+INTERVAL_KEYS = ("interval_updates", "interval_kl_over_tau", "interval_kl_exact_max",
+                 "interval_critic_loss_max")
 
 
-def count_update(interval, kl_exact, tau):
-    """Add one update, whose batch exact KL was ``kl_exact``, to the ``INTERVAL_KEYS`` counts."""
+def count_update(interval, info, tau):
+    """Add one update, whose diagnostics are ``info``, to the ``INTERVAL_KEYS`` counts: its
+    batch exact KL against τ, and its critic loss (a block's mean hides a spike of one
+    update: a loss of 1e25 in one update of 50 reads as 2e23, and the block after as normal)."""
     interval["interval_updates"] += 1
-    interval["interval_kl_over_tau"] += float(kl_exact > tau)
-    interval["interval_kl_exact_max"] = max(interval["interval_kl_exact_max"], kl_exact)
+    interval["interval_kl_over_tau"] += float(info["kl_exact"] > tau)
+    interval["interval_kl_exact_max"] = max(interval["interval_kl_exact_max"], info["kl_exact"])
+    interval["interval_critic_loss_max"] = max(interval["interval_critic_loss_max"],
+                                               info["critic_loss"])
 
 
 def interval_columns(info):
     """Of the updates since the last evaluation: the fraction whose batch exact
-    KL(π_θ‖π_θ̂) exceeded τ (the trust region binds) and the largest; then the counts in
-    ``info`` restart."""
+    KL(π_θ‖π_θ̂) exceeded τ (the trust region binds), the largest batch exact KL and the
+    largest critic loss; then the counts in ``info`` restart."""
     n, nan = info.get("interval_updates", 0.0), float("nan")
     columns = {"kl_over_tau": info.get("interval_kl_over_tau", 0.0) / n if n else nan,
-               "kl_exact_max": info.get("interval_kl_exact_max", 0.0) if n else nan}
+               "kl_exact_max": info.get("interval_kl_exact_max", 0.0) if n else nan,
+               "critic_loss_max": info.get("interval_critic_loss_max", 0.0) if n else nan}
     info.update(dict.fromkeys(INTERVAL_KEYS, 0.0))
     return columns
 
