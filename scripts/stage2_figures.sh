@@ -43,3 +43,4 @@ if [ -n "$(with_runs $R/figure3_eta)" ]; then
   teac-np plot $R/figure3_eta $constant --by eta_rule --out $R/figure3_eta.png
   table $R/figure3_eta.md teac-np summarize $R/figure3_eta $constant --by eta_rule $versus
 fi
+python scripts/refresh_tables.py

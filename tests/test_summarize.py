@@ -166,13 +166,13 @@ def _png_size(path):
     return int.from_bytes(header[:4], "big"), int.from_bytes(header[4:], "big")
 
 
-def test_readme_results_table_is_what_summarize_prints_from_the_committed_csvs():
+def test_the_first_runs_table_is_what_summarize_prints_from_the_committed_csvs():
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[1]
-    readme = (root / "README.md").read_text()
+    readme = (root / "results" / "README.md").read_text()
     for line in summarize([root / "results" / "hopper"]).splitlines():
-        assert line in readme, f"README.md lacks the summarize row: {line}"
+        assert line in readme, f"results/README.md lacks the summarize row: {line}"
 
 
 def test_a_sweeps_runs_still_going_are_marked_and_not_counted_as_stopped(tmp_path):

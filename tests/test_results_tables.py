@@ -1,0 +1,67 @@
+"""The results tables the READMEs show are the committed ones, and the committed ones are
+what ``teac-np summarize`` and ``teac-np binds`` print from the committed CSVs."""
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+from teac_np.analysis.binds import binds
+from teac_np.analysis.summarize import summarize
+
+ROOT = Path(__file__).resolve().parents[1]
+R = ROOT / "results"
+DEFAULT_TAU = [R / "figure1_hopper" / "variant=teac" / f"seed={k}" for k in range(3)]
+
+
+def _refresh_module():
+    spec = importlib.util.spec_from_file_location("refresh_tables",
+                                                  ROOT / "scripts" / "refresh_tables.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("readme", ["README.md", "results/README.md"])
+def test_every_table_a_readme_marks_is_the_committed_table(readme):
+    tables = _refresh_module().marked_tables((ROOT / readme).read_text())
+    assert tables, f"{readme} marks no table"
+    for name, body in tables:
+        path = R / f"{name}.md"
+        assert path.exists(), f"{readme} marks a {name} table, but results/{name}.md is missing"
+        assert body.strip() == path.read_text().strip(), (
+            f"{readme}'s {name} table is not results/{name}.md: run scripts/refresh_tables.py")
+
+
+def test_refresh_replaces_a_marked_table_and_names_a_missing_one(tmp_path):
+    refresh = _refresh_module().refresh
+    (tmp_path / "a.md").write_text("| new |\n")
+    text = ("x\n<!-- a table -->\n| old |\n<!-- /a table -->\n"
+            "y\n<!-- b table -->\nkeep\n<!-- /b table -->\n")
+    out, missing = refresh(text, tmp_path)
+    assert out == text.replace("| old |", "| new |") and missing == ["b"]
+
+
+def _held(*paths):
+    """The paths that exist: scripts/stage2_figures.sh passes only directories with runs."""
+    return [p for p in paths if p.exists()]
+
+
+FIGURE1 = (R / "figure1_hopper", R / "figure1_walker_cheetah")
+STAGE2 = {  # the committed table, and the call scripts/stage2_figures.sh makes for it
+    "figure1.md": lambda: summarize(_held(*FIGURE1), ["variant"], "variant=sac"),
+    "figure1_binds.md": lambda: binds(_held(*FIGURE1), ["variant"]),
+    "figure2_tau.md": lambda: summarize([R / "figure2_tau", *DEFAULT_TAU], ["tau"], "tau=0.005"),
+    "figure2_binds.md": lambda: binds([R / "figure2_tau", *DEFAULT_TAU], ["tau"]),
+    "figure3_eta.md": lambda: summarize([R / "figure3_eta", R / "figure2_tau" / "tau=0.1"],
+                                        ["eta_rule"], "eta_rule=constant"),
+}
+
+
+@pytest.mark.parametrize("table", sorted(STAGE2))
+def test_a_committed_stage2_table_is_what_its_command_prints_from_the_committed_csvs(table):
+    path = R / table
+    if not path.exists():
+        pytest.skip(f"results/{table} is not made yet (its runs are still to come)")
+    assert path.read_text().strip() == STAGE2[table]().strip(), (
+        f"results/{table} is not what its command prints: run bash scripts/stage2_figures.sh")
