@@ -23,7 +23,9 @@
 # 2. that the exact KL at each s' is as large as the sampled log-ratio there, so the
 #    sampling noise of Eq. 41 is not what starts it;
 # 3. why the KL of two Gaussians explodes when the old policy's σ is small;
-# 4. how Eq. 49's plain step turns one such batch into a jump of α, and why Adam does not.
+# 4. how Eq. 49's plain step turns one such batch into a jump of α, and why Adam does not;
+# 5. that the default (Adam on the duals) meets the same collapse, and that Adam's bounded
+#    step comes from α standing still for tens of thousands of updates after it.
 #
 # `derivations/divergence.md` has the same story with all the numbers.
 
@@ -42,8 +44,8 @@ ROOT = repo_root()
 STAGE1 = ROOT / "results" / "stage1"
 
 
-def read_trace(name):
-    with open(STAGE1 / name, newline="") as fh:
+def read_trace(name, folder=STAGE1):
+    with open(folder / name, newline="") as fh:
         rows = list(csv.DictReader(fh))
     return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
 
@@ -154,6 +156,64 @@ ax.legend()
 savefig(fig, "08_dual_step.png")
 
 # %% [markdown]
+# ## 5. The default meets the same spike: Adam goes deaf
+#
+# The default (`--variant teac`) is the paper's equations with Adam on the duals, and it
+# finishes every run. But in stage 2 its seed 0 on Hopper reached a batch exact KL of
+# 1.7e10 near step 70,000. `results/stage2/` holds a replay of that run and of `sac`
+# seed 0 (blocks of 50 updates: the largest critic loss, the smallest log-std, the mean
+# α of each block). The cell below reads them and shows three things: the same collapse
+# (log-std near the −20 clamp, a critic loss far above SAC's worst), and α standing still
+# after it.
+
+# %%
+STAGE2 = ROOT / "results" / "stage2"
+teac = read_trace("trace_teac_seed0_blocks.csv", STAGE2)
+sac = read_trace("trace_sac_seed0_blocks.csv", STAGE2)
+for name, t in (("teac", teac), ("sac", sac)):
+    print(f"{name}: largest critic loss of one update {t['critic_loss'].max():.3g}, "
+          f"smallest log-std {t['logstd_min'].min():.2f}, largest exact KL at s' "
+          f"{t['kl_s2_max'].max():.3g}")
+block_moves = np.abs(np.diff(teac["alpha"]))
+for lo, hi in ((60_000, 69_000), (70_500, 71_050)):
+    keep = (teac["update"][1:] > lo) & (teac["update"][1:] <= hi)
+    print(f"updates {lo:,}-{hi:,}: α moves {block_moves[keep].mean():.2g} per block of 50 "
+          "(the CSV keeps 6 digits: below 1e-5 prints as 0)")
+fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 3.5))
+ax1.semilogy(teac["step"], teac["critic_loss"], label="teac (default)", lw=0.8)
+ax1.semilogy(sac["step"], sac["critic_loss"], label="sac", lw=0.8)
+ax1.set_xlabel("environment step")
+ax1.set_title("largest critic loss per block of 50 updates")
+ax1.legend()
+ax2.plot(teac["step"], teac["alpha"])
+ax2.set_xlabel("environment step")
+ax2.set_title("teac: α (mean per block)")
+fig.tight_layout()
+savefig(fig, "08_default_spike.png")
+
+# %% [markdown]
+# Why α stops: Adam divides the step by √v, a running mean of the squared gradient with
+# β2 = 0.999. One gradient of about 1.7e10 (the spike's τ − KL̂) leaves v ≈ 2.9e17, so
+# the ordinary gradients that follow (|g| ≈ 0.01) move α by about lr·|g|/√v ≈ 1e-15, and
+# v takes ln(1e-3 × 1.7e10² / 0.01²)/1e-3 ≈ 49,000 updates to forget the spike. Adam
+# bounds the jump by ignoring the dual's gradient for tens of thousands of updates. The
+# same in miniature:
+
+# %%
+grads = 0.01 * np.random.default_rng(0).standard_normal(60_000) + 0.002
+grads[5_000] = -1.7e10
+adam = Adam(np.array([1.0]), 1e-4)
+moves = []
+for g in grads:
+    before = float(adam.params[0])
+    adam.step(np.array([g]))
+    adam.params[0] = max(0.0, adam.params[0])
+    moves.append(abs(float(adam.params[0]) - before))
+moves = np.array(moves)
+for lo, hi in ((0, 5_000), (5_500, 6_000), (30_000, 31_000), (54_000, 55_000)):
+    print(f"updates {lo:>6,}-{hi:,}: mean |Δα| per update {moves[lo:hi].mean():.2g}")
+
+# %% [markdown]
 # ## What to try next
 #
 # * Run the trace yourself: `python scripts/trace_target_terms.py trace.npz 0 26000` replays
@@ -161,3 +221,6 @@ savefig(fig, "08_dual_step.png")
 # * Trace `--target-kl exact`: the closed-form KL in the target removes the calm-time noise
 #   of part 2, but not the spike, which is in the exact KL itself.
 # * Compare the stage-1 candidates: `teac-np summarize results/stage1 --by label`.
+# * Replay the default's spike: `python scripts/trace_target_terms.py teac.npz 0 72000`
+#   (about ten minutes), and look for the states whose log-std collapses; a floor on the
+#   log-std (`--log-std-min -5`) or a bounded log-ratio are the next candidates to measure.
