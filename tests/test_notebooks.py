@@ -10,12 +10,12 @@ path, and against an empty one to check that it skips gracefully.
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import jupytext
 import nbformat
 import pytest
+from helpers_scripts import load_script
 from nbclient import NotebookClient
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -41,11 +41,7 @@ SKIP_MESSAGE = "No committed results under"
 
 
 def _load_sync_script():
-    spec = importlib.util.spec_from_file_location("sync_notebooks",
-                                                  ROOT / "scripts" / "sync_notebooks.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("sync_notebooks")
 
 
 def execute(name, monkeypatch, figdir, **env):

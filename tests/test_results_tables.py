@@ -1,10 +1,10 @@
 """The results tables the READMEs show are the committed ones, and the committed ones are
 what ``teac-np summarize`` and ``teac-np binds`` print from the committed CSVs."""
 
-import importlib.util
 from pathlib import Path
 
 import pytest
+from helpers_scripts import load_script
 
 from teac_np.analysis.binds import binds
 from teac_np.analysis.summarize import summarize
@@ -15,11 +15,7 @@ DEFAULT_TAU = [R / "figure1_hopper" / "variant=teac" / f"seed={k}" for k in rang
 
 
 def _refresh_module():
-    spec = importlib.util.spec_from_file_location("refresh_tables",
-                                                  ROOT / "scripts" / "refresh_tables.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("refresh_tables")
 
 
 @pytest.mark.parametrize("readme", ["README.md", "results/README.md"])
