@@ -159,6 +159,18 @@ def test_kl_over_tau_and_the_maxima_count_every_update_since_the_last_evaluation
     assert [float(r["critic_loss_max"]) for r in rows] == [7.0, 9.0]
 
 
+def test_a_run_stopped_before_its_first_evaluation_resumes(tmp_path):
+    # before the first evaluation the last evaluation's return is NaN, and the checkpoint
+    # holds it: resume must accept that NaN (and only there)
+    trainer = Trainer(tiny_config(), tmp_path)
+    _raise_sigint_after(trainer, 120)
+    trainer.run(progress=False)
+    assert trainer.t == 120 and not (tmp_path / "progress.csv").exists()
+    resumed = train.resume(tmp_path)
+    resumed.run(progress=False)
+    assert resumed.t == resumed.config.total_steps and progress_rows(tmp_path)
+
+
 def _assert_last_good_checkpoint(run_dir, step=300, updates=150):
     arrays, _ = checkpoint.load(run_dir / "checkpoint.npz")
     assert int(arrays["loop.counters"][0]) == step

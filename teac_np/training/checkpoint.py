@@ -300,5 +300,9 @@ def check_against(arrays, expected, path="checkpoint"):
         if not isinstance(ref, tuple) and got.dtype.kind != np.asarray(ref).dtype.kind:
             raise CheckpointError(f"{path}: {key} has dtype {got.dtype}, expected "
                                   f"{np.asarray(ref).dtype}")
-        if got.dtype.kind == "f" and not np.all(np.isfinite(got)):
-            raise CheckpointError(f"{path}: {key} contains NaN or inf")
+        if got.dtype.kind == "f":
+            bad = ~np.isfinite(got)
+            if key == "loop.floats" and got.size:  # its last, the last evaluation's return,
+                bad[-1] = not np.isnan(got[-1]) and bad[-1]  # is NaN before the first one
+            if bad.any():
+                raise CheckpointError(f"{path}: {key} contains NaN or inf")
