@@ -213,8 +213,9 @@ class Trainer:
         if commit is not None and commit not in commits:
             commits.append(commit)
         environments = recorded_environments(self.out) if self.t > 0 else []
-        if environment() not in environments:
-            environments.append(environment())
+        here = environment()
+        if here not in environments:
+            environments.append(here)
         data = {"config": self.config.to_dict(), "teac_np_version": __version__,
                 "code_commits": commits, "environments": environments}
         path.write_text(json.dumps(data, indent=2) + "\n")
