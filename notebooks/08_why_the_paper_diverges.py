@@ -24,8 +24,9 @@
 #    sampling noise of Eq. 41 is not what starts it;
 # 3. why the KL of two Gaussians explodes when the old policy's σ is small;
 # 4. how Eq. 49's plain step turns one such batch into a jump of α, and why Adam does not;
-# 5. that the default (Adam on the duals) meets the same collapse, and that Adam's bounded
-#    step comes from α standing still for tens of thousands of updates after it.
+# 5. that stage 1's default (Adam on the duals) meets the same collapse, that Adam's bounded
+#    step comes from α standing still for tens of thousands of updates after it, and that a
+#    floor on the log-std (today's default) stops the collapse at its source.
 #
 # `derivations/divergence.md` has the same story with all the numbers.
 
@@ -156,21 +157,22 @@ ax.legend()
 savefig(fig, "08_dual_step.png")
 
 # %% [markdown]
-# ## 5. The default meets the same spike: Adam goes deaf
+# ## 5. Stage 1's default meets the same spike: Adam goes deaf
 #
-# The default (`--variant teac`) is the paper's equations with Adam on the duals, and it
-# finishes every run. But in stage 2 its seed 0 on Hopper reached a batch exact KL of
-# 1.7e10 near step 70,000. `results/stage2/` holds a replay of that run and of `sac`
-# seed 0 (blocks of 50 updates: the largest critic loss, the smallest log-std, the mean
-# α of each block). The cell below reads them and shows three things: the same collapse
-# (log-std near the −20 clamp, a critic loss far above SAC's worst), and α standing still
-# after it.
+# Stage 1's default (the paper's equations with Adam on the duals, log-std ≥ −20) finishes
+# every run. But in stage 2 its seed 0 on Hopper reached a batch exact KL of 1.7e10 near
+# step 70,000. `results/stage2/` holds a replay of that run, of `sac` seed 0 and of the same
+# TEAC with the log-std floored at −5 (blocks of 50 updates: the largest critic loss, the
+# smallest log-std, the mean α of each block). The cell below reads them and shows the
+# same collapse (log-std near the −20 clamp, a critic loss far above SAC's worst), α
+# standing still after it, and neither under the floor.
 
 # %%
 STAGE2 = ROOT / "results" / "stage2"
 teac = read_trace("trace_teac_seed0_blocks.csv", STAGE2)
 sac = read_trace("trace_sac_seed0_blocks.csv", STAGE2)
-for name, t in (("teac", teac), ("sac", sac)):
+floor = read_trace("trace_teac_floor5_seed0_blocks.csv", STAGE2)
+for name, t in (("teac, log-std ≥ −20", teac), ("sac", sac), ("teac, log-std ≥ −5", floor)):
     print(f"{name}: largest critic loss of one update {t['critic_loss'].max():.3g}, "
           f"smallest log-std {t['logstd_min'].min():.2f}, largest exact KL at s' "
           f"{t['kl_s2_max'].max():.3g}")
@@ -180,14 +182,17 @@ for lo, hi in ((60_000, 69_000), (70_500, 71_050)):
     print(f"updates {lo:,}-{hi:,}: α moves {block_moves[keep].mean():.2g} per block of 50 "
           "(the CSV keeps 6 digits: below 1e-5 prints as 0)")
 fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 3.5))
-ax1.semilogy(teac["step"], teac["critic_loss"], label="teac (default)", lw=0.8)
+ax1.semilogy(teac["step"], teac["critic_loss"], label="teac, log-std ≥ −20", lw=0.8)
 ax1.semilogy(sac["step"], sac["critic_loss"], label="sac", lw=0.8)
+ax1.semilogy(floor["step"], floor["critic_loss"], label="teac, log-std ≥ −5", lw=0.8)
 ax1.set_xlabel("environment step")
 ax1.set_title("largest critic loss per block of 50 updates")
 ax1.legend()
-ax2.plot(teac["step"], teac["alpha"])
+ax2.plot(teac["step"], teac["alpha"], label="log-std ≥ −20")
+ax2.plot(floor["step"], floor["alpha"], label="log-std ≥ −5")
 ax2.set_xlabel("environment step")
 ax2.set_title("teac: α (mean per block)")
+ax2.legend()
 fig.tight_layout()
 savefig(fig, "08_default_spike.png")
 
@@ -216,11 +221,14 @@ for lo, hi in ((0, 5_000), (5_500, 6_000), (30_000, 31_000), (54_000, 55_000)):
 # %% [markdown]
 # ## What to try next
 #
-# * Run the trace yourself: `python scripts/trace_target_terms.py trace.npz 0 26000` replays
-#   seed 0 to just past the spike (a few minutes) and records the same columns.
+# * Run the trace yourself: `python scripts/trace_target_terms.py trace.npz 0 26000
+#   --variant paper` replays the paper's seed 0 to just past the spike (a few minutes) and
+#   records the same columns.
 # * Trace `--target-kl exact`: the closed-form KL in the target removes the calm-time noise
 #   of part 2, but not the spike, which is in the exact KL itself.
 # * Compare the stage-1 candidates: `teac-np summarize results/stage1 --by label`.
-# * Replay the default's spike: `python scripts/trace_target_terms.py teac.npz 0 72000`
-#   (about ten minutes), and look for the states whose log-std collapses; a floor on the
-#   log-std (`--log-std-min -5`) or a bounded log-ratio are the next candidates to measure.
+# * Replay stage 1's default to its spike: `python scripts/trace_target_terms.py teac.npz 0
+#   72000 --log-std-min -20` (about ten minutes), and look for the states whose log-std
+#   collapses; without the flag the replay is today's default, which floors it at −5.
+# * Compare the floor with stage 1's default over 5 seeds: `teac-np summarize
+#   results/figure1_hopper/variant=teac results/probe_log_std_floor --by log_std_min`.

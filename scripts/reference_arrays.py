@@ -5,11 +5,11 @@
 
 Cases run on the ``paper`` variant unless they name another (the case called ``teac`` is
 the paper as written, which was ``teac``'s preset before the divergence study;
-``dual-adam`` is today's ``teac``). Each case builds an agent for Hopper's dimensions (11,
-3) with Table 1's networks, runs updates on fixed synthetic batches and records the
-diagnostics of every update, the acted actions and the final agent state. ``compare``
-prints the largest difference per case and exits 1 unless every array is equal bit for
-bit.
+``dual-adam`` is stage 1's ``teac``, and today's adds a log-std floor of −5). Each case
+builds an agent for Hopper's dimensions (11, 3) with Table 1's networks, runs updates on
+fixed synthetic batches and records the diagnostics of every update, the acted actions and
+the final agent state. ``compare`` prints the largest difference per case and exits 1
+unless every array is equal bit for bit.
 """
 
 from __future__ import annotations

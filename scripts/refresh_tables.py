@@ -15,8 +15,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 READMES = (ROOT / "README.md", ROOT / "results" / "README.md")
-MARKED = re.compile(r"(<!-- (?P<name>[\w-]+) table -->\n)(?P<body>.*?)"
-                    r"(\n<!-- /(?P=name) table -->)", re.S)
+MARKED = re.compile(r"(<!-- (?P<name>[\w-]+) table -->\n)(?P<body>.*?)\n?"
+                    r"(<!-- /(?P=name) table -->)", re.S)  # an empty pair is filled too
 
 
 def marked_tables(text):
@@ -34,7 +34,7 @@ def refresh(text, tables_dir):
         if not path.exists():
             missing.append(m["name"])
             return m[0]
-        return m[1] + path.read_text().strip() + m[4]
+        return m[1] + path.read_text().strip() + "\n" + m[4]
 
     return MARKED.sub(replace, text), missing
 

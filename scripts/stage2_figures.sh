@@ -1,9 +1,10 @@
 #!/bin/bash
 # The figures and tables of stage 2 (issue: does TEAC beat SAC?), from the committed CSVs.
 #   bash scripts/stage2_figures.sh
-# Figure 2's tau = 0.005 is Figure 1's teac runs of seeds 0-2, and Figure 3's constant rule
-# is Figure 2's tau = 0.1; each part is drawn from the runs committed so far, and a table is
-# replaced only when its command succeeds.
+# Figure 2's tau = 0.005 is Figure 1's teac runs of seeds 0-2 (stage 1's default, log-std
+# >= -20), Figure 3's constant rule is Figure 2's tau = 0.1, and Figure 1's default (log-std
+# >= -5) is the floor probe on Hopper and figure1_walker_cheetah_floor elsewhere; each part is
+# drawn from the runs committed so far, and a table is replaced only when its command succeeds.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 R=results
@@ -24,12 +25,21 @@ with_runs() {  # the arguments that hold at least one run (a progress.csv in or 
 default_tau=$(with_runs $R/figure1_hopper/variant=teac/seed=0 $R/figure1_hopper/variant=teac/seed=1 \
   $R/figure1_hopper/variant=teac/seed=2)
 constant=$(with_runs $R/figure2_tau/tau=0.1)
-figure1=$(with_runs $R/figure1_hopper $R/figure1_walker_cheetah)
+figure1=$(with_runs $R/figure1_hopper $R/probe_log_std_floor $R/figure1_walker_cheetah \
+  $R/figure1_walker_cheetah_floor)
+floor=$(with_runs $R/probe_log_std_floor)
 
 if [ -n "$figure1" ]; then
-  teac-np plot $figure1 --by variant --out $R/figure1.png
-  table $R/figure1.md teac-np summarize $figure1 --by variant --versus variant=sac
-  table $R/figure1_binds.md teac-np binds $figure1 --by variant
+  teac-np plot $figure1 --by variant log_std_min --out $R/figure1.png
+  table $R/figure1.md teac-np summarize $figure1 --by variant log_std_min \
+    --versus "variant=sac, log_std_min=-20.0"
+  table $R/figure1_binds.md teac-np binds $figure1 --by variant log_std_min
+fi
+if [ -n "$floor" ]; then  # the default chosen again: stage 1's default against the floor
+  table $R/default_floor.md teac-np summarize $R/figure1_hopper/variant=teac $floor \
+    --by log_std_min --versus log_std_min=-20.0
+  table $R/default_floor_binds.md teac-np binds $R/figure1_hopper/variant=teac $floor \
+    --by log_std_min
 fi
 if [ -n "$(with_runs $R/figure2_tau)" ]; then
   versus=${default_tau:+--versus tau=0.005}

@@ -149,3 +149,26 @@ def test_eq45_actor_gradient_masks_the_log_std_clamp_of_the_s_rows():
         return np.mean((alpha + beta) * logp - alpha * logp_old - np.minimum(q[0], q[1]))
 
     assert_grad(check_grad("actor gradient", loss, theta, seen["actor"], TOL, H))
+
+
+@pytest.mark.parametrize("variant, floor", [("teac", -5.0), ("paper", -20.0), ("sac", -20.0)])
+def test_the_teac_default_floors_the_policys_log_std_at_minus_5(variant, floor):
+    """TEAC's default clamps the log-std at −5 (stage 2's fix of the per-state collapse);
+    the paper as written and SAC keep the published code's −20.
+
+    Bug caught: the agent building its actor with the class's −20 instead of the config's
+    floor, or the preset not reaching the agent.
+
+    The log-std head's bias is set to −12, between the two floors, so the teac actor must
+    clamp every ℓ to −5 (and σ to e^−5 in the acting policy) while the others leave −12.
+    """
+    agent = make_agent(variant)
+    bias = agent.actor.net.params[f"b{len(agent.actor.net.layers) - 1}"]
+    bias[ACT:] = -12.0
+    agent.actor.net.params[f"W{len(agent.actor.net.layers) - 1}"][:, ACT:] = 0.0
+    obs = np.random.default_rng(6).standard_normal((5, OBS))
+    _, log_std = agent.actor.predict(obs)
+    np.testing.assert_array_equal(log_std, max(floor, -12.0))
+    u = np.arctanh(np.array([agent.act(obs[0]) for _ in range(2000)]))
+    mu0 = agent.actor.predict(obs[:1])[0][0]
+    np.testing.assert_allclose((u - mu0).std(axis=0), np.exp(max(floor, -12.0)), rtol=0.1)

@@ -32,21 +32,31 @@ def test_every_table_a_readme_marks_is_the_committed_table(readme):
 def test_refresh_replaces_a_marked_table_and_names_a_missing_one(tmp_path):
     refresh = _refresh_module().refresh
     (tmp_path / "a.md").write_text("| new |\n")
+    (tmp_path / "c.md").write_text("| first |\n")
     text = ("x\n<!-- a table -->\n| old |\n<!-- /a table -->\n"
-            "y\n<!-- b table -->\nkeep\n<!-- /b table -->\n")
+            "y\n<!-- b table -->\nkeep\n<!-- /b table -->\n"
+            "z\n<!-- c table -->\n<!-- /c table -->\n")  # a pair just placed, still empty
     out, missing = refresh(text, tmp_path)
-    assert out == text.replace("| old |", "| new |") and missing == ["b"]
+    assert out == text.replace("| old |", "| new |").replace(
+        "<!-- c table -->\n", "<!-- c table -->\n| first |\n") and missing == ["b"]
 
 
 def _held(*paths):
-    """The paths that exist: scripts/stage2_figures.sh passes only directories with runs."""
-    return [p for p in paths if p.exists()]
+    """The paths that hold a run: scripts/stage2_figures.sh passes only those (a sweep's
+    directory is collected before its first run finishes)."""
+    return [p for p in paths if next(p.rglob("progress.csv"), None) is not None]
 
 
-FIGURE1 = (R / "figure1_hopper", R / "figure1_walker_cheetah")
+FIGURE1 = (R / "figure1_hopper", R / "probe_log_std_floor", R / "figure1_walker_cheetah",
+           R / "figure1_walker_cheetah_floor")
+FIGURE1_BY = ["variant", "log_std_min"]
+FLOOR = [R / "figure1_hopper" / "variant=teac", R / "probe_log_std_floor"]
 STAGE2 = {  # the committed table, and the call scripts/stage2_figures.sh makes for it
-    "figure1.md": lambda: summarize(_held(*FIGURE1), ["variant"], "variant=sac"),
-    "figure1_binds.md": lambda: binds(_held(*FIGURE1), ["variant"]),
+    "figure1.md": lambda: summarize(_held(*FIGURE1), FIGURE1_BY,
+                                    "variant=sac, log_std_min=-20.0"),
+    "figure1_binds.md": lambda: binds(_held(*FIGURE1), FIGURE1_BY),
+    "default_floor.md": lambda: summarize(FLOOR, ["log_std_min"], "log_std_min=-20.0"),
+    "default_floor_binds.md": lambda: binds(FLOOR, ["log_std_min"]),
     "figure2_tau.md": lambda: summarize([R / "figure2_tau", *DEFAULT_TAU], ["tau"], "tau=0.005"),
     "figure2_binds.md": lambda: binds([R / "figure2_tau", *DEFAULT_TAU], ["tau"]),
     "figure3_eta.md": lambda: summarize([R / "figure3_eta", R / "figure2_tau" / "tau=0.1"],

@@ -21,8 +21,10 @@ ETA_RULES = ("constant", "more", "gac")
 # Settings each variant implies. A variant is a preset: fields named here are set by it.
 VARIANT_PRESETS = {
     # TEAC's default: the paper's equations, with Adam on the projected duals (Eq. 47-49's
-    # gradients, a step that does not scale with one batch's KL; derivations/divergence.md)
-    "teac": {"dual_optimizer": "adam"},
+    # gradients, a step that does not scale with one batch's KL; stage 1) and the policy's
+    # log-std floored at -5, which stops the per-state collapse that still reached the
+    # critic's target under Adam (stage 2; derivations/divergence.md)
+    "teac": {"dual_optimizer": "adam", "log_std_min": -5.0},
     "paper": {},  # the paper exactly as written: Eq. 41 with one sample, Eq. 49's plain step
     "sac": {"alpha_init": 0.0, "learn_alpha": False},
     "trust-region": {"beta_init": 0.0, "learn_beta": False},
@@ -41,7 +43,7 @@ class TEACConfig:
 
     # --- the algorithm -------------------------------------------------------------------
     variant: str = "teac"
-    """Which algorithm: teac (the paper's equations, Adam on the duals), paper (exactly as written), sac, trust-region or published-code."""
+    """Which algorithm: teac (the paper's equations, Adam on the duals, log-std ≥ −5), paper (exactly as written), sac, trust-region or published-code."""
     gamma: float = 0.99
     """Discount γ (Table 1)."""
     tau: float = 0.005
@@ -79,7 +81,7 @@ class TEACConfig:
     squash: bool = True
     """tanh-squash the Gaussian policy; false gives an unsquashed Gaussian."""
     log_std_min: float = -20.0
-    """Lower clamp of the policy's log-std (published code)."""
+    """Lower clamp of the policy's log-std (published code: −20; the teac variant: −5)."""
     log_std_max: float = 2.0
     """Upper clamp of the policy's log-std (published code)."""
     # --- networks and optimisation -------------------------------------------------------
