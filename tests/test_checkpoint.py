@@ -163,6 +163,28 @@ def test_nan_in_a_parameter_array_is_refused(tmp_path, hopper_run, key):
         train.resume(path.parent)
 
 
+@pytest.mark.parametrize("name, value, refused", [
+    ("last_eval", np.nan, False),  # no evaluation yet: the one NaN a checkpoint may hold
+    ("last_eval", np.inf, True),
+    ("ep_return", np.nan, True),
+    ("elapsed", np.nan, True),
+])
+def test_nan_in_the_loop_floats_passes_only_as_the_last_evaluation(tmp_path, hopper_run, name,
+                                                                    value, refused):
+    path = _copy_run(hopper_run, tmp_path / "run")
+    arrays, meta = checkpoint.load(path)
+    arrays["loop.floats"] = arrays["loop.floats"].copy()
+    arrays["loop.floats"][train.LOOP_FLOATS.index(name)] = value
+    checkpoint.save(path, arrays, meta)
+    if refused:
+        with pytest.raises(CheckpointError, match="loop.floats contains NaN or inf"):
+            train.resume(path.parent)
+    else:
+        trainer = train.resume(path.parent)
+        trainer._lock.release()
+        assert np.isnan(trainer.last_eval)
+
+
 def test_invalid_config_in_metadata_is_refused(tmp_path, hopper_run):
     path = _copy_run(hopper_run, tmp_path / "run")
     arrays, meta = checkpoint.load(path)

@@ -279,13 +279,16 @@ def load(path, zf, expected=None, skip=()):
     return arrays, meta
 
 
-def check_against(arrays, expected, path="checkpoint"):
-    """Check that every expected key is present with the expected shape and a numeric dtype.
+def check_against(arrays, expected, path="checkpoint", nan_at=None):
+    """Check that every expected key is present with the expected shape and a numeric dtype,
+    and that its floats are finite.
 
     ``expected`` maps key -> reference array (the live object's state). Arrays whose first
     axis may differ (the replay buffer's filled part) are given as ``(None, *rest)`` or
-    ``(Upto(n), *rest)`` tuples.
+    ``(Upto(n), *rest)`` tuples. ``nan_at`` maps a key to the flat indices where its owner
+    uses NaN as a value ("none yet"); NaN passes there, and inf still does not.
     """
+    nan_at = nan_at or {}
     missing = [k for k in expected if k not in arrays]
     if missing:
         raise CheckpointError(f"{path} is missing {', '.join(sorted(missing))}")
@@ -301,8 +304,8 @@ def check_against(arrays, expected, path="checkpoint"):
             raise CheckpointError(f"{path}: {key} has dtype {got.dtype}, expected "
                                   f"{np.asarray(ref).dtype}")
         if got.dtype.kind == "f":
-            bad = ~np.isfinite(got)
-            if key == "loop.floats" and got.size:  # its last, the last evaluation's return,
-                bad[-1] = not np.isnan(got[-1]) and bad[-1]  # is NaN before the first one
+            bad = ~np.isfinite(got).reshape(-1)
+            allowed = np.asarray(nan_at.get(key, ()), dtype=np.intp)
+            bad[allowed] &= ~np.isnan(got.reshape(-1)[allowed])
             if bad.any():
                 raise CheckpointError(f"{path}: {key} contains NaN or inf")

@@ -53,6 +53,12 @@ from teac_np.training.provenance import (
 )
 from teac_np.training.replay import ReplayBuffer
 
+# The loop's floats in a checkpoint (``loop.floats``), in order. The last evaluation's return
+# is NaN until the first evaluation, so a checkpoint taken before it holds a NaN there, and
+# only there (``checkpoint.check_against`` refuses NaN everywhere else).
+LOOP_FLOATS = ("ep_return", "elapsed", "last_eval")
+NAN_BEFORE_FIRST_EVAL = {"loop.floats": [LOOP_FLOATS.index("last_eval")]}
+
 
 class TrainingError(RuntimeError):
     """Training cannot go on (a NaN or inf); the message says which checkpoint, if any, is
@@ -226,7 +232,7 @@ class Trainer:
         arrays = {**self.agent.state(), **self.buffer.state()}
         arrays["loop.obs"] = np.asarray(self.obs, dtype=np.float64)
         arrays["loop.counters"] = np.array([self.t, self.ep_len, self.episodes], dtype=np.int64)
-        arrays["loop.floats"] = np.array([self.ep_return, self.elapsed, self.last_eval])
+        arrays["loop.floats"] = np.array([getattr(self, name) for name in LOOP_FLOATS])
         arrays["loop.recent"] = np.array(self.recent, dtype=np.float64)
         for name in ("batch_rng", "action_rng"):
             arrays[f"rng.{name}"] = np.array(rng_state_json(getattr(self, name)))
@@ -259,13 +265,14 @@ class Trainer:
     def load(self, arrays, path="checkpoint", fmt=checkpoint.FORMAT):
         """Restore from a checkpoint's arrays (checked first) of format ``fmt``."""
         expected = self.expected_state()
-        checkpoint.check_against(arrays, expected, path)
+        checkpoint.check_against(arrays, expected, path, nan_at=NAN_BEFORE_FIRST_EVAL)
         rundir.check_counters(arrays, self.buffer.capacity, path)
         self.agent.load_state(checkpoint.agent_state(arrays, fmt, self.agent))
         self.buffer.load_state(arrays)
         self.obs = arrays["loop.obs"].copy()
         self.t, self.ep_len, self.episodes = (int(v) for v in arrays["loop.counters"])
-        self.ep_return, self.elapsed, self.last_eval = (float(v) for v in arrays["loop.floats"])
+        for name, value in zip(LOOP_FLOATS, arrays["loop.floats"], strict=True):
+            setattr(self, name, float(value))
         self.recent = deque(arrays["loop.recent"].tolist(), maxlen=10)
         gens = {"rng.batch_rng": self.batch_rng, "rng.action_rng": self.action_rng,
                 "rng.agent": self.agent.rng, "rng.eval_env": self.eval_env.unwrapped.np_random,
