@@ -53,4 +53,22 @@ if [ -n "$(with_runs $R/figure3_eta)" ]; then
   teac-np plot $R/figure3_eta $constant --by eta_rule --out $R/figure3_eta.png
   table $R/figure3_eta.md teac-np summarize $R/figure3_eta $constant --by eta_rule $versus
 fi
+# Figures 2 and 3 again with the floor default: tau = 0.005 is the probe's seeds 0-2, and the
+# constant rule is figure2_tau_floor's tau = 0.1
+floor_tau=$(with_runs $R/probe_log_std_floor/seed=0 $R/probe_log_std_floor/seed=1 \
+  $R/probe_log_std_floor/seed=2)
+floor_constant=$(with_runs $R/figure2_tau_floor/tau=0.1)
+if [ -n "$(with_runs $R/figure2_tau_floor)" ]; then
+  versus=${floor_tau:+--versus tau=0.005}
+  teac-np plot $R/figure2_tau_floor $floor_tau --by tau --out $R/figure2_tau_floor.png
+  table $R/figure2_tau_floor.md teac-np summarize $R/figure2_tau_floor $floor_tau --by tau $versus
+  table $R/figure2_floor_binds.md teac-np binds $R/figure2_tau_floor $floor_tau --by tau \
+    --plot $R/figure2_floor_binds.png
+fi
+if [ -n "$(with_runs $R/figure3_eta_floor)" ]; then
+  versus=${floor_constant:+--versus eta_rule=constant}
+  teac-np plot $R/figure3_eta_floor $floor_constant --by eta_rule --out $R/figure3_eta_floor.png
+  table $R/figure3_eta_floor.md teac-np summarize $R/figure3_eta_floor $floor_constant \
+    --by eta_rule $versus
+fi
 python scripts/refresh_tables.py

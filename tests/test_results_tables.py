@@ -51,6 +51,7 @@ FIGURE1 = (R / "figure1_hopper", R / "probe_log_std_floor", R / "figure1_walker_
            R / "figure1_walker_cheetah_floor")
 FIGURE1_BY = ["variant", "log_std_min"]
 FLOOR = [R / "figure1_hopper" / "variant=teac", R / "probe_log_std_floor"]
+FLOOR_TAU = [R / "probe_log_std_floor" / f"seed={k}" for k in range(3)]
 STAGE2 = {  # the committed table, and the call scripts/stage2_figures.sh makes for it
     "figure1.md": lambda: summarize(_held(*FIGURE1), FIGURE1_BY,
                                     "variant=sac, log_std_min=-20.0"),
@@ -61,6 +62,12 @@ STAGE2 = {  # the committed table, and the call scripts/stage2_figures.sh makes 
     "figure2_binds.md": lambda: binds([R / "figure2_tau", *DEFAULT_TAU], ["tau"]),
     "figure3_eta.md": lambda: summarize([R / "figure3_eta", R / "figure2_tau" / "tau=0.1"],
                                         ["eta_rule"], "eta_rule=constant"),
+    "figure2_tau_floor.md": lambda: summarize([R / "figure2_tau_floor", *FLOOR_TAU], ["tau"],
+                                              "tau=0.005"),
+    "figure2_floor_binds.md": lambda: binds([R / "figure2_tau_floor", *FLOOR_TAU], ["tau"]),
+    "figure3_eta_floor.md": lambda: summarize(
+        [R / "figure3_eta_floor", *_held(R / "figure2_tau_floor" / "tau=0.1")], ["eta_rule"],
+        "eta_rule=constant" if _held(R / "figure2_tau_floor" / "tau=0.1") else None),
 }
 
 
