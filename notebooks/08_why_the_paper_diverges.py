@@ -199,7 +199,7 @@ savefig(fig, "08_default_spike.png")
 # %% [markdown]
 # Why α stops: Adam divides the step by √v, a running mean of the squared gradient with
 # β2 = 0.999. One gradient of about 1.7e10 (the spike's τ − KL̂) leaves v ≈ 2.9e17, so
-# the ordinary gradients that follow (|g| ≈ 0.01) move α by about lr·|g|/√v ≈ 1e-15, and
+# the ordinary gradients that follow (|g| ≈ 0.01) move α by about lr·|g|/√v ≈ 2e-15, and
 # v takes ln(1e-3 × 1.7e10² / 0.01²)/1e-3 ≈ 49,000 updates to forget the spike. Adam
 # bounds the jump by ignoring the dual's gradient for tens of thousands of updates. The
 # same in miniature:
@@ -224,11 +224,13 @@ for lo, hi in ((0, 5_000), (5_500, 6_000), (30_000, 31_000), (54_000, 55_000)):
 # * Run the trace yourself: `python scripts/trace_target_terms.py trace.npz 0 26000
 #   --variant paper` replays the paper's seed 0 to just past the spike (a few minutes) and
 #   records the same columns.
-# * Trace `--target-kl exact`: the closed-form KL in the target removes the calm-time noise
-#   of part 2, but not the spike, which is in the exact KL itself.
+# * Trace `--variant paper --target-kl exact` (stage 1's exact-KL candidate): the
+#   closed-form KL in the target removes the calm-time noise of part 2, but not the spike,
+#   which is in the exact KL itself.
 # * Compare the stage-1 candidates: `teac-np summarize results/stage1 --by label`.
 # * Replay stage 1's default to its spike: `python scripts/trace_target_terms.py teac.npz 0
 #   72000 --log-std-min -20` (about ten minutes), and look for the states whose log-std
 #   collapses; without the flag the replay is today's default, which floors it at −5.
 # * Compare the floor with stage 1's default over 5 seeds: `teac-np summarize
-#   results/figure1_hopper/variant=teac results/probe_log_std_floor --by log_std_min`.
+#   results/figure1_hopper/variant=teac results/probe_log_std_floor --by log_std_min
+#   --versus log_std_min=-20.0`.
