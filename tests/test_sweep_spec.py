@@ -101,3 +101,27 @@ def test_every_committed_spec_expands_to_valid_runs():
     for spec in specs:
         runs = expand(load_spec(spec), str(spec))
         assert all(r.config.total_steps == 100_000 for r in runs), spec
+
+
+def test_every_committed_spec_still_makes_the_runs_its_committed_sweep_recorded():
+    """A spec under results/specs and the sweep it made agree run for run: the same names and
+    the same configs. A change of a variant's preset would otherwise make a spec silently
+    describe other runs than the committed ones (the `teac` preset's log-std floor did).
+
+    Bug caught: dropping `log_std_min = -20.0` from figure1_hopper.toml.
+    """
+    import json
+    from pathlib import Path
+
+    results = Path(__file__).resolve().parents[1] / "results"
+    records = sorted(results.rglob("sweep.json"))
+    assert records, "results holds the committed sweeps"
+    for record_path in records:
+        record = json.loads(record_path.read_text())
+        spec = results / "specs" / Path(record["spec_file"]).name
+        assert spec.is_file(), f"{record_path}: its spec {spec.name} is not in results/specs"
+        runs = {r.name: r.config.to_dict() for r in expand(load_spec(spec), str(spec))}
+        assert set(runs) == set(record["runs"]), f"{spec.name}: other runs than {record_path}"
+        for name, config in runs.items():
+            assert config == record["runs"][name]["config"], (
+                f"{spec.name}: run {name} now has another config than {record_path} records")
