@@ -13,8 +13,8 @@
 #
 # The authors' code (a trimmed copy of Spinning Up's PyTorch SAC) departs from the paper in
 # ways that change the mathematics (REFERENCE.md, "Where the published code departs";
-# `derivations/published_code.md`). teac-np follows the paper by default; each departure is
-# a config field, and `make_config("published-code")` sets them all:
+# `derivations/published_code.md`). teac-np's `paper` variant follows the paper exactly;
+# each departure is a config field, and `make_config("published-code")` sets them all:
 #
 # * `old_logp_source`: `same-action`, log π_θ̂ at the action ã ~ π_θ (Eq. 41, 45, 47), or
 #   `independent-sample`, at a fresh sample â ~ π_θ̂ (published code);
@@ -301,8 +301,8 @@ savefig(fig, "07_dual_schemes.png")
 # %% [markdown]
 # ## The measured effect on a short run
 #
-# `teac` (the paper) against `published-code` (all four departures), same seed, same
-# sizes. One seed of a short run says what the departures do to α, β and the entropy; it
+# `paper` (the paper as written) against `published-code` (all four departures), same
+# seed, same sizes. One seed of a short run says what the departures do to α, β and the entropy; it
 # cannot say which variant learns Hopper better (that needs the seeds and lengths of
 # notebook 6's committed results).
 
@@ -313,7 +313,7 @@ if SMALL:
 else:
     run_overrides = dict(total_steps=20_000, eval_every=2_000, eval_episodes=5)
 histories = {}
-for variant in ("teac", "published-code"):
+for variant in ("paper", "published-code"):
     start = time.perf_counter()
     run_config = make_config(variant, env="Hopper-v5", seed=0, **run_overrides)
     Trainer(run_config, RUNS / variant).run(progress=False)
@@ -336,7 +336,7 @@ for ax, (column, title, log) in zip(axes.flat, panels, strict=True):
     ax.legend(fontsize=8)
 for ax in axes[1]:
     ax.set_xlabel("environment steps")
-fig.suptitle("Hopper-v5, seed 0: the paper (teac) against the published code")
+fig.suptitle("Hopper-v5, seed 0: the paper as written against the published code")
 savefig(fig, "07_short_run.png")
 
 # %% [markdown]
