@@ -25,15 +25,28 @@ DESCRIPTION = ("Trust Entropy Actor-Critic (TEAC) in NumPy: train an agent, run 
 ALIASES = {"total_steps": ["--steps"]}
 
 
+def _default_text(name, presets):
+    """'(default: V)', V being the teac variant's value (a run without --variant), followed by
+    the variants whose preset sets another value."""
+    values = {variant: getattr(config, name) for variant, config in presets.items()}
+    others = {}
+    for variant, value in values.items():
+        if value != values["teac"]:
+            others.setdefault(value, []).append(variant)
+    rest = "".join(f"; {', '.join(names)}: {value}" for value, names in others.items())
+    return f"(default: {values['teac']}{rest})"
+
+
 def _add_config_flags(parser):
     docs = field_docs(TEACConfig)
     hints = typing.get_type_hints(TEACConfig)
+    presets = {variant: make_config(variant) for variant in VARIANTS}
     for f in dataclasses.fields(TEACConfig):
         if f.name == "variant":
             continue
         flag = "--" + f.name.replace("_", "-")
         names = [flag, *ALIASES.get(f.name, [])]
-        help_text = f"{docs.get(f.name, '')} (default: {f.default})"
+        help_text = f"{docs.get(f.name, '')} {_default_text(f.name, presets)}"
         hint = hints[f.name]
         if hint is bool:
             parser.add_argument(*names, dest=f.name, action=argparse.BooleanOptionalAction,

@@ -10,7 +10,7 @@ import pytest
 from helpers_train import TINY_FLAGS, progress_rows, run_tiny
 
 from teac_np import cli
-from teac_np.training.config import TEACConfig, field_docs
+from teac_np.training.config import TEACConfig, field_docs, make_config
 from teac_np.training.evaluate import evaluate_checkpoint
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -58,14 +58,19 @@ def test_every_config_field_is_a_train_flag():
 
 
 def test_train_help_shows_each_fields_docstring_and_default_once(monkeypatch):
+    """The default shown is what a run without --variant gets (the teac preset's value), and
+    the variants whose preset differs are named with theirs."""
     monkeypatch.setenv("COLUMNS", "10000")  # no wrapping: each help text stays on one line
     text = " ".join(_train_parser().format_help().split())
     docs = field_docs(TEACConfig)
+    teac = make_config("teac")
     for f in CONFIG_FIELDS:
-        shown = " ".join(docs[f.name].split()) + f" (default: {f.default})"
+        shown = " ".join(docs[f.name].split()) + f" (default: {getattr(teac, f.name)}"
         assert shown in text, f.name
         after = text[text.index(shown) + len(shown):]
         assert not after.startswith(" (default:"), f"{f.name}: a second default follows {shown!r}"
+    assert "(default: -5.0; paper, sac, trust-region, published-code: -20.0)" in text
+    assert "(default: 1.0; sac: 0.0)" in text  # alpha_init
 
 
 def test_train_then_resume_continues_the_run(tmp_path, capsys):
