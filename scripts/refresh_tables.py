@@ -1,4 +1,5 @@
-"""Put each committed table ``results/NAME.md`` between its markers in the READMEs.
+"""Put each committed table ``results/NAME.md`` between its markers in the READMEs (and in
+``derivations/divergence.md``).
 
     python scripts/refresh_tables.py
 
@@ -14,7 +15,8 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-READMES = (ROOT / "README.md", ROOT / "results" / "README.md")
+READMES = (ROOT / "README.md", ROOT / "results" / "README.md",
+           ROOT / "derivations" / "divergence.md")
 MARKED = re.compile(r"(<!-- (?P<name>[\w-]+) table -->\n)(?P<body>.*?)\n?"
                     r"(<!-- /(?P=name) table -->)", re.S)  # an empty pair is filled too
 

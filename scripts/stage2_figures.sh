@@ -71,4 +71,7 @@ if [ -n "$(with_runs $R/figure3_eta_floor)" ]; then
   table $R/figure3_eta_floor.md teac-np summarize $R/figure3_eta_floor $floor_constant \
     --by eta_rule $versus
 fi
+# the earlier results' tables, printed again so that every table has today's columns
+table $R/summary.md teac-np summarize $R/hopper
+table $R/stage1.md teac-np summarize $R/stage1/sweep --by label
 python scripts/refresh_tables.py

@@ -18,7 +18,8 @@ def _refresh_module():
     return load_script("refresh_tables")
 
 
-@pytest.mark.parametrize("readme", ["README.md", "results/README.md"])
+@pytest.mark.parametrize("readme", ["README.md", "results/README.md",
+                                    "derivations/divergence.md"])
 def test_every_table_a_readme_marks_is_the_committed_table(readme):
     tables = _refresh_module().marked_tables((ROOT / readme).read_text())
     assert tables, f"{readme} marks no table"
@@ -53,6 +54,8 @@ FIGURE1_BY = ["variant", "log_std_min"]
 FLOOR = [R / "figure1_hopper" / "variant=teac", R / "probe_log_std_floor"]
 FLOOR_TAU = [R / "probe_log_std_floor" / f"seed={k}" for k in range(3)]
 STAGE2 = {  # the committed table, and the call scripts/stage2_figures.sh makes for it
+    "summary.md": lambda: summarize([R / "hopper"]),
+    "stage1.md": lambda: summarize([R / "stage1" / "sweep"], ["label"]),
     "figure1.md": lambda: summarize(_held(*FIGURE1), FIGURE1_BY,
                                     "variant=sac, log_std_min=-20.0"),
     "figure1_binds.md": lambda: binds(_held(*FIGURE1), FIGURE1_BY),

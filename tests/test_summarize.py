@@ -58,8 +58,8 @@ def test_summarize_groups_by_swept_value_and_reports_each_column(tmp_path):
     assert small["stopped early"] == "0" and small["env-steps/s"] == "200 (200–200)"
     stopped = rows["tau=0.5"]
     assert stopped["stopped early"] == "1" and stopped["return at 100,000"] == "—"
-    assert stopped["α or β left [1e-3, 1e3]"] == "1 (1 above, 0 below)"
-    assert small["α or β left [1e-3, 1e3]"] == "0 (0 above, 0 below)"
+    assert stopped["α or β left [1e-3, 1e3]"] == "1 (α above: 1)"
+    assert small["α or β left [1e-3, 1e3]"] == "0"
     assert stopped["last step reached"] == "44,000"
 
 
@@ -186,3 +186,22 @@ def test_a_sweeps_runs_still_going_are_marked_and_not_counted_as_stopped(tmp_pat
     (tmp_path / "sweep.json").write_text(json.dumps(record))
     rows = {r["group"]: r for r in table_rows(summarize([tmp_path], by=["tau"]))}
     assert rows["tau=0.5"]["stopped early"] == "1"
+
+
+def test_the_duals_column_counts_runs_and_names_each_dual_and_side():
+    """A run whose α blew up and whose β fell to 0 counts once, under both; a fixed dual
+    (SAC's α ≡ 0) never counts.
+
+    Bug caught: counting runs per side (two for one run), or α's 0 in a `sac` run.
+    """
+    from teac_np.analysis.summarize import _duals_cell
+
+    def run(alpha, beta, learn_alpha=True):
+        prog = {"alpha": np.array(alpha, dtype=float), "beta": np.array(beta, dtype=float)}
+        return None, prog, {"learn_alpha": learn_alpha, "learn_beta": True}
+
+    both = run([1.0, 5e3], [0.5, 0.0])
+    beta_slack = run([1.0, 0.9], [0.5, 0.0])
+    sac = run([0.0, 0.0], [0.5, 0.4], learn_alpha=False)
+    assert _duals_cell([both, beta_slack, sac]) == "2 (α above: 1, β below: 2)"
+    assert _duals_cell([sac]) == "0"

@@ -43,20 +43,32 @@ def window_means(steps, values, window=WINDOW):
 
 
 def duals_left_range(runs, low=DUAL_RANGE[0], high=DUAL_RANGE[1]):
-    """How many runs had a *learned* dual (α or β) outside [low, high] at some evaluation:
-    ``(any, above high, below low)``. Below is often a projection onto 0 (Eq. 49) of a
-    constraint that is slack, above a blow-up."""
-    above = below = either = 0
+    """How many runs had a *learned* dual (α or β) outside [low, high] at some evaluation,
+    and how many of them for each dual and side: ``(any, {"α above": n, "α below": n,
+    "β above": n, "β below": n})`` (a run can count under several). Below is often a
+    projection onto 0 (Eq. 49) of a constraint that is slack, above a blow-up."""
+    either, counts = 0, {f"{dual} {side}": 0 for dual in "αβ" for side in ("above", "below")}
     for _, prog, config in runs:
-        hi = lo = False
-        for name, learned in (("alpha", "learn_alpha"), ("beta", "learn_beta")):
+        left = set()
+        for dual, name, learned in (("α", "alpha", "learn_alpha"), ("β", "beta", "learn_beta")):
             values = prog.get(name)
             if config.get(learned, True) and values is not None and values.size:
                 finite = values[np.isfinite(values)]
-                hi |= bool(finite.size and finite.max() > high)
-                lo |= bool(finite.size and finite.min() < low)
-        above, below, either = above + hi, below + lo, either + (hi or lo)
-    return either, above, below
+                if finite.size and finite.max() > high:
+                    left.add(f"{dual} above")
+                if finite.size and finite.min() < low:
+                    left.add(f"{dual} below")
+        either += bool(left)
+        for key in left:
+            counts[key] += 1
+    return either, counts
+
+
+def _duals_cell(runs):
+    """'0', or e.g. '2 (α above: 1, β below: 2)': the runs with a dual outside the range."""
+    either, counts = duals_left_range(runs)
+    detail = ", ".join(f"{key}: {n}" for key, n in counts.items() if n)
+    return f"{either} ({detail})" if either else "0"
 
 
 def welch_interval(a, b, confidence=0.95):
@@ -94,8 +106,7 @@ def row(label, runs, marks):
     going = [_in_progress(run, prog, config) for run, prog, config in runs]
     cells.append(str(sum(s < int(config.get("total_steps", s)) and not g for s, g, (_, _, config)
                          in zip(last, going, runs, strict=True))))
-    either, above, below = duals_left_range(runs)
-    cells.append(f"{either} ({above} above, {below} below)")
+    cells.append(_duals_cell(runs))
     rates = [prog["step"][-1] / prog["wall_time"][-1] for _, prog, _ in runs
              if prog["wall_time"][-1] > 0]
     cells.append(describe(rates))
