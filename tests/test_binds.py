@@ -14,12 +14,13 @@ from teac_np.analysis.binds import binding_fraction, binds, spearman
 from teac_np.training.progress import CSV_COLUMNS
 
 
-def write_bind_run(run_dir, fraction, alpha, kl_max, ret, tau=0.005, learn_alpha=True):
+def write_bind_run(run_dir, fraction, alpha, kl_max, ret, tau=0.005, learn_alpha=True,
+                   env="Hopper-v5"):
     """25 evaluations 4k apart; updates start after the first (150, then 4,000 per row);
     ``fraction``, ``alpha`` and ``kl_max`` give row k's values."""
     run_dir.mkdir(parents=True)
     config = {"variant": "teac", "tau": tau, "seed": 0, "total_steps": 100_000,
-              "env": "Hopper-v5", "learn_alpha": learn_alpha, "learn_beta": True}
+              "env": env, "learn_alpha": learn_alpha, "learn_beta": True}
     (run_dir / "config.json").write_text(json.dumps({"config": config}))
     with open(run_dir / "progress.csv", "w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=CSV_COLUMNS)
@@ -84,6 +85,25 @@ def test_binds_table_reports_fractions_kl_alpha_return_and_correlations(tmp_path
         "(pooled across groups): -0.89" in text
     assert "with α at the last evaluation, over the 4 runs that learn α (pooled across " \
         "groups): -0.74" in text
+
+
+def test_over_several_environments_the_correlations_are_per_environment(tmp_path):
+    """Returns on two tasks are on other scales: pooled, a task with high returns and a
+    slack bound would make any correlation. Within each task here the return rises with the
+    exceeding fraction (+1), while pooled it would fall.
+
+    Bug caught: pooling the runs of all environments into one correlation.
+    """
+    for env, base, share in (("Hopper-v5", 1000.0, 0.8), ("HalfCheetah-v5", 6000.0, 0.1)):
+        for seed in range(3):
+            write_bind_run(tmp_path / f"env={env}" / f"seed={seed}",
+                           lambda k, f=share + 0.05 * seed: f, lambda k, s=seed: 1.0 + s,
+                           lambda k: 0.02, base + 100 * seed, env=env)
+    text = binds([tmp_path], by=["env"])
+    for env in ("Hopper-v5", "HalfCheetah-v5"):
+        assert ("with the fraction of updates with exact KL > τ, over the 3 runs on "
+                f"{env} that learn α (pooled across groups): +1.00") in text
+    assert "over the 6 runs" not in text
 
 
 def test_binds_cli_prints_the_table_draws_the_figure_and_refuses_bad_input(tmp_path, capsys):

@@ -8,7 +8,8 @@ fraction of all of the run's updates at which the batch KL exceeded τ, and the 
 updates after 80k steps. It reads α at the last evaluation and the 80k–100k return of
 :mod:`teac_np.analysis.summarize`. Over the runs that learn α, pooled across groups, it
 reports Spearman's rank correlation of that return with the exceeding fraction and with
-the last α. Pooled across τ, a correlation mostly tells the groups apart.
+the last α; over several environments, one per environment (their returns are on other
+scales). Pooled across τ, a correlation mostly tells the groups apart.
 
 A batch KL above τ is not yet the bound binding: when the constraint holds with equality on
 average, about half the batches exceed it. The fraction reads as: near 0, the bound is slack
@@ -81,12 +82,14 @@ def binds(paths, by=None):
             "largest batch exact KL", "α at the last evaluation",
             "evaluations 80k–100k, mean over seeds"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    returns, fractions, alphas = [], [], []
+    envs, returns, fractions, alphas = [], [], [], []
     for label, runs in groups.items():
         numbers = [run_numbers(prog) for _, prog, _ in runs]
         steps, values = aligned(runs, "eval_return_mean")
         score = window_means(steps, values)
         learned = [config.get("learn_alpha", True) for _, _, config in runs]
+        envs += [config.get("env", "") for (_, _, config), keep in zip(runs, learned, strict=True)
+                 if keep]
         returns += [v for v, keep in zip(score.tolist(), learned, strict=True) if keep]
         fractions += [n["binds"] for n, keep in zip(numbers, learned, strict=True) if keep]
         alphas += [n["alpha"] for n, keep in zip(numbers, learned, strict=True) if keep]
@@ -97,12 +100,17 @@ def binds(paths, by=None):
                  describe([n["alpha"] for n in numbers], fmt="{:.3g}"),
                  describe(score)]
         lines.append("| " + " | ".join(cells) + " |")
+    envs = np.array(envs)
+    several = len(set(envs.tolist())) > 1
     for name, values in (("the fraction of updates with exact KL > τ", fractions),
                          ("α at the last evaluation", alphas)):
-        rho, n = spearman(returns, values)
-        text = f"{rho:+.2f}" if np.isfinite(rho) else "— (fewer than 3 runs, or no spread)"
-        lines.append(f"\nSpearman rank correlation of the 80k–100k return with {name}, over "
-                     f"the {n} runs that learn α (pooled across groups): {text}")
+        for env in dict.fromkeys(envs.tolist()) if several else [None]:
+            keep = envs == env if several else np.ones(len(envs), dtype=bool)
+            rho, n = spearman(np.array(returns)[keep], np.array(values)[keep])
+            text = f"{rho:+.2f}" if np.isfinite(rho) else "— (fewer than 3 runs, or no spread)"
+            where = f" on {env}" if several else ""
+            lines.append(f"\nSpearman rank correlation of the 80k–100k return with {name}, "
+                         f"over the {n} runs{where} that learn α (pooled across groups): {text}")
     return "\n".join(lines)
 
 
