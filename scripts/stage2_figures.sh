@@ -41,36 +41,32 @@ if [ -n "$floor" ]; then  # the default chosen again: stage 1's default against 
   table $R/default_floor_binds.md teac-np binds $R/figure1_hopper/variant=teac $floor \
     --by log_std_min
 fi
-if [ -n "$(with_runs $R/figure2_tau)" ]; then
-  versus=${default_tau:+--versus tau=0.005}
-  teac-np plot $R/figure2_tau $default_tau --by tau --out $R/figure2_tau.png
-  table $R/figure2_tau.md teac-np summarize $R/figure2_tau $default_tau --by tau $versus
-  table $R/figure2_binds.md teac-np binds $R/figure2_tau $default_tau --by tau \
-    --plot $R/figure2_binds.png
-fi
-if [ -n "$(with_runs $R/figure3_eta)" ]; then
-  versus=${constant:+--versus eta_rule=constant}
-  teac-np plot $R/figure3_eta $constant --by eta_rule --out $R/figure3_eta.png
-  table $R/figure3_eta.md teac-np summarize $R/figure3_eta $constant --by eta_rule $versus
-fi
+figure2() {  # figure2 SWEEP BINDS_NAME TAU_0.005_RUNS...: Figure 2 from SWEEP (results/SWEEP)
+  local sweep=$1 binds_name=$2
+  shift 2
+  [ -n "$(with_runs $R/$sweep)" ] || return 0
+  local versus=${1:+--versus tau=0.005}
+  teac-np plot $R/$sweep "$@" --by tau --out $R/$sweep.png
+  table $R/$sweep.md teac-np summarize $R/$sweep "$@" --by tau $versus
+  table $R/$binds_name.md teac-np binds $R/$sweep "$@" --by tau --plot $R/$binds_name.png
+}
+
+figure3() {  # figure3 SWEEP CONSTANT_RUNS...: Figure 3 from SWEEP, the constant rule beside it
+  local sweep=$1
+  shift
+  [ -n "$(with_runs $R/$sweep)" ] || return 0
+  local versus=${1:+--versus eta_rule=constant}
+  teac-np plot $R/$sweep "$@" --by eta_rule --out $R/$sweep.png
+  table $R/$sweep.md teac-np summarize $R/$sweep "$@" --by eta_rule $versus
+}
+
+figure2 figure2_tau figure2_binds $default_tau
+figure3 figure3_eta $constant
 # Figures 2 and 3 again with the floor default: tau = 0.005 is the probe's seeds 0-2, and the
 # constant rule is figure2_tau_floor's tau = 0.1
-floor_tau=$(with_runs $R/probe_log_std_floor/seed=0 $R/probe_log_std_floor/seed=1 \
-  $R/probe_log_std_floor/seed=2)
-floor_constant=$(with_runs $R/figure2_tau_floor/tau=0.1)
-if [ -n "$(with_runs $R/figure2_tau_floor)" ]; then
-  versus=${floor_tau:+--versus tau=0.005}
-  teac-np plot $R/figure2_tau_floor $floor_tau --by tau --out $R/figure2_tau_floor.png
-  table $R/figure2_tau_floor.md teac-np summarize $R/figure2_tau_floor $floor_tau --by tau $versus
-  table $R/figure2_floor_binds.md teac-np binds $R/figure2_tau_floor $floor_tau --by tau \
-    --plot $R/figure2_floor_binds.png
-fi
-if [ -n "$(with_runs $R/figure3_eta_floor)" ]; then
-  versus=${floor_constant:+--versus eta_rule=constant}
-  teac-np plot $R/figure3_eta_floor $floor_constant --by eta_rule --out $R/figure3_eta_floor.png
-  table $R/figure3_eta_floor.md teac-np summarize $R/figure3_eta_floor $floor_constant \
-    --by eta_rule $versus
-fi
+figure2 figure2_tau_floor figure2_floor_binds $(with_runs $R/probe_log_std_floor/seed=0 \
+  $R/probe_log_std_floor/seed=1 $R/probe_log_std_floor/seed=2)
+figure3 figure3_eta_floor $(with_runs $R/figure2_tau_floor/tau=0.1)
 # the earlier results' tables, printed again so that every table has today's columns
 table $R/summary.md teac-np summarize $R/hopper
 table $R/stage1.md teac-np summarize $R/stage1/sweep --by label
