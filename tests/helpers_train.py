@@ -12,7 +12,7 @@ import csv
 import numpy as np
 
 from teac_np.training.config import make_config
-from teac_np.training.loop import Trainer
+from teac_np.training.loop import LOOP_FLOATS, Trainer
 
 TINY = dict(total_steps=600, start_steps=200, update_after=200, update_every=50,
             eval_every=300, eval_episodes=1, hidden=(32, 32), batch_size=32,
@@ -62,7 +62,8 @@ def assert_same_state(a, b):
     assert sorted(sa) == sorted(sb)
     for key in sa:
         x, y = sa[key], sb[key]
-        if key == "loop.floats":  # (episode return, elapsed seconds, last evaluation)
-            x, y = x[[0, 2]], y[[0, 2]]
+        if key == "loop.floats":  # all but the wall clock
+            kept = [i for i, name in enumerate(LOOP_FLOATS) if name != "elapsed"]
+            x, y = x[kept], y[kept]
         assert x.dtype == y.dtype, key
         assert np.array_equal(x, y, equal_nan=x.dtype.kind == "f"), f"{key} differs"

@@ -100,13 +100,13 @@ def binds(paths, by=None):
                  describe([n["alpha"] for n in numbers], fmt="{:.3g}"),
                  describe(score)]
         lines.append("| " + " | ".join(cells) + " |")
-    envs = np.array(envs)
+    envs, returns = np.array(envs), np.array(returns)
     several = len(set(envs.tolist())) > 1
     for name, values in (("the fraction of updates with exact KL > τ", fractions),
                          ("α at the last evaluation", alphas)):
-        for env in dict.fromkeys(envs.tolist()) if several else [None]:
-            keep = envs == env if several else np.ones(len(envs), dtype=bool)
-            rho, n = spearman(np.array(returns)[keep], np.array(values)[keep])
+        for env in dict.fromkeys(envs.tolist()):
+            keep = envs == env
+            rho, n = spearman(returns[keep], np.array(values)[keep])
             text = f"{rho:+.2f}" if np.isfinite(rho) else "— (fewer than 3 runs, or no spread)"
             where = f" on {env}" if several else ""
             lines.append(f"\nSpearman rank correlation of the 80k–100k return with {name}, "
