@@ -122,7 +122,7 @@ def plot_binds(paths, out, by=None):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from teac_np.analysis.plotting import band, check_writable
+    from teac_np.analysis.plotting import band, check_writable, curve_label
 
     check_writable(out)
     groups = group_runs(find_runs(paths), by)
@@ -130,12 +130,12 @@ def plot_binds(paths, out, by=None):
     (ax_frac, ax_alpha), (ax_kl, ax_ret) = axes
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for number, (label, runs) in enumerate(groups.items()):
-        color = colors[number % len(colors)]
+        color, curve = colors[number % len(colors)], curve_label(label, runs)
         steps, frac = aligned(runs, "kl_over_tau")
-        band(ax_frac, steps, 100 * frac, label, color=color)
-        band(ax_alpha, *aligned(runs, "alpha"), label, color=color, scale="symlog")
+        band(ax_frac, steps, 100 * frac, curve, color=color)
+        band(ax_alpha, *aligned(runs, "alpha"), curve, color=color, scale="symlog")
         steps, kl = aligned(runs, "kl_exact_max")
-        band(ax_kl, steps, np.where(kl > 0, kl, np.nan), label, color=color, scale="log")
+        band(ax_kl, steps, np.where(kl > 0, kl, np.nan), curve, color=color, scale="log")
         tau = runs[0][2].get("tau")
         if tau is not None:
             ax_kl.axhline(tau, ls="--", lw=1, color=color)

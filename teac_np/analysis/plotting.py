@@ -14,7 +14,14 @@ from pathlib import Path
 import numpy as np
 
 from teac_np.analysis.runs import aligned, group_runs, swept_values
-from teac_np.analysis.summarize import WINDOW, window_means
+from teac_np.analysis.summarize import WINDOW, stopped_early, window_means
+
+
+def curve_label(label, runs):
+    """A group's legend entry: its label, its runs, and how many stopped before their
+    ``total_steps`` (as ``summarize`` counts them, not against the group's longest run)."""
+    stopped = stopped_early(runs)
+    return f"{label} (n={len(runs)}" + (f", {stopped} stopped early" if stopped else "") + ")"
 
 
 def band(ax, steps, values, label, color=None, scale="linear"):
@@ -24,10 +31,7 @@ def band(ax, steps, values, label, color=None, scale="linear"):
     if not keep.any():
         return None
     steps, values = steps[keep], values[:, keep]
-    n_full = int(np.sum(np.isfinite(values[:, -1]))) if values.size else 0
-    note = f"n={len(values)}" + (f", {len(values) - n_full} stopped early"
-                                 if n_full < len(values) else "")
-    line, = ax.plot(steps, np.nanmean(values, axis=0), label=f"{label} ({note})", color=color)
+    line, = ax.plot(steps, np.nanmean(values, axis=0), label=label, color=color)
     ax.fill_between(steps, np.nanmin(values, axis=0), np.nanmax(values, axis=0), alpha=0.2,
                     color=line.get_color())
     if scale == "symlog":  # duals span 0 (a variant that fixes them) to large values
@@ -112,7 +116,7 @@ def plot_runs(run_dirs, out, diagnostics_out=None, by=None):
         for label, runs in groups.items():
             if runs[0][2].get("env", "") == env_id:
                 steps, values = aligned(runs, "eval_return_mean")
-                line = band(ax, steps, values, label.removeprefix(f"{env_id}: "))
+                line = band(ax, steps, values, curve_label(label.removeprefix(f"{env_id}: "), runs))
                 colors[label] = None if line is None else line.get_color()
         if numbers is not None:
             _score_panel(axes[1, column], env_id, groups, numbers, colors, by[0])
@@ -136,7 +140,7 @@ def plot_runs(run_dirs, out, diagnostics_out=None, by=None):
             steps, values = aligned(runs, column)
             if scale == "log":
                 values = np.where(np.isfinite(values), np.maximum(values, 1e-12), np.nan)
-            line = band(ax, steps, values, variant, scale=scale)
+            line = band(ax, steps, values, curve_label(variant, runs), scale=scale)
             if line is None:
                 continue
             if column == "kl_exact":

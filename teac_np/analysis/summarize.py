@@ -104,8 +104,7 @@ def row(label, runs, marks):
     cells.append(describe(window_means(steps, values)))
     last = [int(prog["step"][-1]) for _, prog, _ in runs]
     going = [_in_progress(run, prog, config) for run, prog, config in runs]
-    cells.append(str(sum(s < int(config.get("total_steps", s)) and not g for s, g, (_, _, config)
-                         in zip(last, going, runs, strict=True))))
+    cells.append(str(stopped_early(runs)))
     cells.append(_duals_cell(runs))
     rates = [prog["step"][-1] / prog["wall_time"][-1] for _, prog, _ in runs
              if prog["wall_time"][-1] > 0]
@@ -113,6 +112,13 @@ def row(label, runs, marks):
     cells.append(", ".join(f"{s:,}" + (" (going)" if g else "") for s, g in
                            zip(last, going, strict=True)))
     return "| " + " | ".join(cells) + " |"
+
+
+def stopped_early(runs):
+    """How many of the runs ended before their ``total_steps`` (a sweep's run still to be
+    resumed is going, not stopped)."""
+    return sum(int(prog["step"][-1]) < int(config.get("total_steps", prog["step"][-1]))
+               and not _in_progress(run, prog, config) for run, prog, config in runs)
 
 
 def _in_progress(run, prog, config):
