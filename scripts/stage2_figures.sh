@@ -67,6 +67,16 @@ figure3 figure3_eta $constant
 figure2 figure2_tau_floor figure2_floor_binds $(with_runs $R/probe_log_std_floor/seed=0 \
   $R/probe_log_std_floor/seed=1 $R/probe_log_std_floor/seed=2)
 figure3 figure3_eta_floor $(with_runs $R/figure2_tau_floor/tau=0.1)
+# the paper's tuned tau for HalfCheetah-v5 (its Figure 4: tau = 0.5) beside Figure 1's default
+# (tau = 0.005) and sac on the same seeds
+tuned=$(with_runs $R/figure4_halfcheetah_tau)
+if [ -n "$tuned" ]; then
+  cheetah="$R/figure1_walker_cheetah/env=HalfCheetah-v5/variant=sac $R/figure1_walker_cheetah_floor/env=HalfCheetah-v5"
+  teac-np plot $cheetah $tuned --by variant tau --out $R/figure4_halfcheetah_tau.png
+  table $R/figure4_halfcheetah_tau.md teac-np summarize $cheetah $tuned --by variant tau \
+    --versus "variant=sac, tau=0.005"
+  table $R/figure4_halfcheetah_binds.md teac-np binds $cheetah $tuned --by variant tau
+fi
 # the earlier results' tables, printed again so that every table has today's columns
 table $R/summary.md teac-np summarize $R/hopper
 table $R/stage1.md teac-np summarize $R/stage1/sweep --by label
