@@ -135,12 +135,13 @@ def plot_runs(run_dirs, out, diagnostics_out=None, by=None):
     panels = [("alpha", "α (KL dual)", "symlog"), ("beta", "β (entropy dual)", "symlog"),
               ("kl_exact", "exact KL(π_θ‖π_θ̂) vs τ", "log"),
               ("entropy", "entropy estimate vs η", "linear")]
+    curves = {variant: curve_label(variant, runs) for variant, runs in groups.items()}
     for ax, (column, title, scale) in zip(axes.flat, panels, strict=True):
         for variant, runs in groups.items():
             steps, values = aligned(runs, column)
             if scale == "log":
                 values = np.where(np.isfinite(values), np.maximum(values, 1e-12), np.nan)
-            line = band(ax, steps, values, curve_label(variant, runs), scale=scale)
+            line = band(ax, steps, values, curves[variant], scale=scale)
             if line is None:
                 continue
             if column == "kl_exact":

@@ -123,9 +123,8 @@ def stopped_early(runs):
 
 def _in_progress(run, prog, config):
     """A sweep's run that has not reached its steps and has not failed: still to come."""
-    state = sweep_state(run)
-    return state in ("pending", "running", "stopped") and \
-        prog["step"][-1] < config.get("total_steps", 0)
+    return prog["step"][-1] < config.get("total_steps", 0) and \
+        sweep_state(run) in ("pending", "running", "stopped")  # sweep.json only when short
 
 
 def summarize(paths, by=None, versus=None):
