@@ -52,9 +52,9 @@ FIGURE1 = (R / "figure1_hopper", R / "probe_log_std_floor", R / "figure1_walker_
            R / "figure1_walker_cheetah_floor")
 FIGURE1_BY = ["variant", "log_std_min"]
 FLOOR = [R / "figure1_hopper" / "variant=teac", R / "probe_log_std_floor"]
-CHEETAH = (R / "figure1_walker_cheetah" / "env=HalfCheetah-v5" / "variant=sac",
-           R / "figure1_walker_cheetah_floor" / "env=HalfCheetah-v5")  # Figure 4's comparisons
-CHEETAH_BY = ["variant", "tau"]
+FIGURE4 = [R / "figure1_walker_cheetah" / "env=HalfCheetah-v5" / "variant=sac",
+           R / "figure1_walker_cheetah_floor" / "env=HalfCheetah-v5", R / "figure4_halfcheetah_tau"]
+FIGURE4_BY = ["variant", "tau"]
 FLOOR_TAU = [R / "probe_log_std_floor" / f"seed={k}" for k in range(3)]
 STAGE2 = {  # the committed table, and the call scripts/stage2_figures.sh makes for it
     "summary.md": lambda: summarize([R / "hopper"]),
@@ -74,10 +74,8 @@ STAGE2 = {  # the committed table, and the call scripts/stage2_figures.sh makes 
     "figure3_eta_floor.md": lambda: summarize(
         [R / "figure3_eta_floor", *_held(R / "figure2_tau_floor" / "tau=0.1")], ["eta_rule"],
         "eta_rule=constant" if _held(R / "figure2_tau_floor" / "tau=0.1") else None),
-    "figure4_halfcheetah_tau.md": lambda: summarize([*CHEETAH, R / "figure4_halfcheetah_tau"],
-                                                    CHEETAH_BY, "variant=sac, tau=0.005"),
-    "figure4_halfcheetah_binds.md": lambda: binds([*CHEETAH, R / "figure4_halfcheetah_tau"],
-                                                  CHEETAH_BY),
+    "figure4_halfcheetah_tau.md": lambda: summarize(FIGURE4, FIGURE4_BY, "variant=sac, tau=0.005"),
+    "figure4_halfcheetah_binds.md": lambda: binds(FIGURE4, FIGURE4_BY),
 }
 
 
