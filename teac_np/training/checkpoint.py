@@ -279,6 +279,56 @@ def load(path, zf, expected=None, skip=()):
     return arrays, meta
 
 
+def _rule(low, high, low_open, high_open, integral):
+    """The words of a range: ``>= 0``, ``in (0, 1]``, ``5``, ``a whole number >= 0``."""
+    lo, hi = "(" if low_open else "[", ")" if high_open else "]"
+    whole = "a whole number " if integral else ""
+    if low is not None and low == high and not (low_open or high_open):
+        return f"{low}"
+    if low is not None and high is not None:
+        return f"{whole}in {lo}{low}, {high}{hi}"
+    if low is not None:
+        return f"{whole}{'>' if low_open else '>='} {low}"
+    if high is not None:
+        return f"{whole}{'<' if high_open else '<='} {high}"
+    return f"{whole}finite".strip()
+
+
+def check_range(value, key, path="checkpoint", low=None, high=None, *, low_open=False,
+                high_open=False, integral=False, why=None):
+    """Refuse a value read from a checkpoint that lies outside its valid range.
+
+    ``value`` is a number or an array (every element is checked); ``low`` and ``high`` are
+    the bounds, ``None`` for none, closed unless ``low_open`` / ``high_open``; with
+    ``integral`` every element must also be a whole number (a count kept as a float);
+    ``low == high`` asks for that value exactly. NaN and inf are outside every range.
+    ``why``, if given, says where the bound comes from ("Adam steps once per update").
+
+    Raises :class:`CheckpointError` with one line naming the file, the key (and the first
+    offending element of an array), the value and the rule, e.g. ``run/checkpoint.npz:
+    actor_opt.t = -1 is out of range: must be >= 0 (Adam's step count)``. Returns
+    ``value``, so a read can be wrapped: ``t = int(check_range(arrays["t"], "t", path, 0))``.
+    """
+    arr = np.asarray(value)
+    flat = arr.reshape(-1).astype(np.float64) if arr.dtype.kind == "b" else arr.reshape(-1)
+    with np.errstate(invalid="ignore"):
+        bad = ~np.isfinite(flat)
+        if low is not None:
+            bad |= (flat <= low) if low_open else (flat < low)
+        if high is not None:
+            bad |= (flat >= high) if high_open else (flat > high)
+        if integral:
+            bad |= np.mod(flat, 1) != 0
+    if bad.any():
+        where = int(np.argmax(bad))
+        index = ", ".join(str(int(i)) for i in np.unravel_index(where, arr.shape))
+        name = key if arr.ndim == 0 else f"{key}[{index}]"
+        rule = _rule(low, high, low_open, high_open, integral)
+        raise CheckpointError(f"{path}: {name} = {flat[where].item()!r} is out of range: must "
+                              f"be {rule}" + (f" ({why})" if why else ""))
+    return value
+
+
 def check_against(arrays, expected, path="checkpoint", nan_at=None):
     """Check that every expected key is present with the expected shape and a numeric dtype,
     and that its floats are finite.
