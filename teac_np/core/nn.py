@@ -279,3 +279,34 @@ class TwinQ(Wrapper):
         """d_q: (2, B). The gradient of the action input, d_a: (B, act_dim), summed over
         both critics; no parameter gradient and no d_s are computed."""
         return self.net.input_grad(d_q[..., None], cache, slice(self.obs_dim, None), work)
+
+
+# --- orthogonal initialisation (PPO's networks) -----------------------------------------
+
+
+def orthogonal(shape, gain, rng):
+    """A (rows, cols) matrix with orthonormal columns (rows ≥ cols) or rows, times ``gain``.
+
+    The QR factorisation of a standard normal matrix, with the signs of R's diagonal moved
+    into Q so that Q is drawn uniformly (Haar) among orthogonal matrices (Saxe et al., 2014;
+    Mezzadri, 2007). For a layer ``x @ W`` with W (I, O): the O columns are orthonormal
+    when I ≥ O, the I rows when I < O.
+    """
+    rows, cols = int(shape[0]), int(shape[1])
+    a = rng.standard_normal((max(rows, cols), min(rows, cols)))
+    q, r = np.linalg.qr(a)
+    q *= np.sign(np.diag(r))  # (max, min): orthonormal columns
+    return gain * (q if rows >= cols else q.T)
+
+
+def orthogonal_init(net, gains, rng):
+    """Re-initialise an MLP (no ensemble) in place: layer i's W from :func:`orthogonal` with
+    ``gains[i]``, every bias 0. The layers are drawn in order W0, W1, ... from ``rng``."""
+    if net.ensemble is not None or len(gains) != net.n_layers:
+        raise ValueError(f"orthogonal_init needs a plain MLP and one gain per layer "
+                         f"({net.n_layers}), got {len(gains)}")
+    for i, gain in enumerate(gains):
+        W = net.params[f"W{i}"]
+        W[...] = orthogonal(W.shape, float(gain), rng)
+        net.params[f"b{i}"][...] = 0.0
+    return net

@@ -1,0 +1,213 @@
+"""PPO's checkpoints and resume, on the project's pickle-free reader.
+
+The file is written and read by ``teac_np.training.checkpoint`` (``save``, ``load``,
+``check_against``): numeric arrays and JSON only, every member's name, dtype and shape
+checked before its data is read, floats finite. On top of that every counter and
+statistic PPO carries is range-checked, one line naming the key: normaliser counts ≥ 0 and
+variances ≥ 0, the rollout position in [0, n_steps), Adam's step counter ≥ 0 and equal to
+the update count, and the step counter equal to rollouts × n_steps + position. The
+metadata says ``"algo": "ppo"``; ``config.json`` is the truth on resume, as for TEAC.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+
+from teac_np import __version__
+from teac_np.ppo.config import LIMITS, ppo_from_dict
+from teac_np.ppo.progress import PPO_COLUMNS
+from teac_np.training import checkpoint, rundir
+from teac_np.training.checkpoint import CheckpointError, Upto
+from teac_np.training.envs import (
+    env_state,
+    restore_env_state,
+    rng_state_json,
+    set_rng_state_json,
+    trusted_env_id,
+)
+from teac_np.training.provenance import (
+    code_commit,
+    environment,
+    recorded_commits,
+    recorded_environments,
+)
+
+FLOATS = ("ep_return", "elapsed", "last_eval")
+NAN_BEFORE_FIRST_EVAL = {"loop.floats": [FLOATS.index("last_eval")]}
+GENERATORS = ("batch_rng", "action_rng")
+
+
+def write_config(trainer):
+    """config.json: the config, the version, and the commits and environments of the run."""
+    path = trainer.out / "config.json"
+    commits = recorded_commits(trainer.out) if trainer.t > 0 else []
+    if (commit := code_commit()) is not None and commit not in commits:
+        commits.append(commit)
+    environments = recorded_environments(trainer.out) if trainer.t > 0 else []
+    if (here := environment()) not in environments:
+        environments.append(here)
+    data = {"config": trainer.config.to_dict(), "teac_np_version": __version__,
+            "code_commits": commits, "environments": environments}
+    path.write_text(json.dumps(data, indent=2) + "\n")
+
+
+def state(trainer):
+    """Every array a resume needs: agent, normalisers, rollout, loop, generators, simulator."""
+    arrays = {**trainer.agent.state(), **trainer.rollout.state(),
+              **trainer.rewards.state("ppo.ret_rms")}
+    arrays["loop.obs_n"] = np.asarray(trainer.obs_n, np.float64)
+    arrays["loop.counters"] = np.array([trainer.t, trainer.ep_len, trainer.episodes,
+                                        trainer.rollouts], np.int64)
+    arrays["loop.floats"] = np.array([getattr(trainer, name) for name in FLOATS])
+    arrays["loop.recent"] = np.array(trainer.recent, np.float64)
+    for name in GENERATORS:
+        arrays[f"rng.{name}"] = np.array(rng_state_json(getattr(trainer, name)))
+    arrays["rng.eval_env"] = np.array(rng_state_json(trainer.eval_env.unwrapped.np_random))
+    sim = env_state(trainer.env)
+    if sim is not None:
+        arrays.update(sim)
+    return arrays
+
+
+def save(trainer):
+    """Write ``checkpoint.npz`` atomically."""
+    a = trainer.agent
+    meta = {"algo": "ppo", "config": trainer.config.to_dict(), "teac_np_version": __version__,
+            "env": trainer.config.env, "obs_dim": a.obs_dim, "act_dim": a.act_dim,
+            "last_info": trainer.last_info, "exact_episode": trainer.env is not None
+            and env_state(trainer.env) is not None}
+    checkpoint.save(trainer.out / "checkpoint.npz", state(trainer), meta)
+    trainer.saved_step = trainer.t
+
+
+def expected_state(trainer):
+    expected = state(trainer)
+    expected["loop.recent"] = (Upto(trainer.recent.maxlen),)
+    return expected
+
+
+def check_counters(arrays, config, path):
+    """The loop's counters in range and consistent with each other, one line naming the key."""
+    t, ep_len, episodes, rollouts = (int(v) for v in arrays["loop.counters"])
+    pos, n_updates = int(arrays["rollout.pos"]), int(arrays["ppo.n_updates"])
+    per_rollout = config.n_epochs * config.n_minibatches
+    checks = [
+        (0 <= t <= LIMITS["total_steps"], f"loop.counters step = {t} is outside [0, 1e12]"),
+        (0 <= ep_len <= t, f"loop.counters episode length = {ep_len} is outside [0, step {t}]"),
+        (0 <= episodes <= t, f"loop.counters episodes = {episodes} is outside [0, step {t}]"),
+        (0 <= rollouts and rollouts * config.n_steps + pos == t,
+         f"loop.counters rollouts = {rollouts} with rollout.pos = {pos} does not make step "
+         f"{t} (rollouts × n_steps + pos)"),
+        (n_updates == rollouts * per_rollout, f"ppo.n_updates = {n_updates} is not rollouts × "
+         f"n_epochs × n_minibatches = {rollouts * per_rollout}"),
+        (int(arrays["ppo.opt.t"]) == n_updates, f"ppo.opt.t = {int(arrays['ppo.opt.t'])} is "
+         f"not the update count {n_updates}"),
+    ]
+    if "env.elapsed_steps" in arrays:
+        steps = int(arrays["env.elapsed_steps"])
+        checks.append((steps == ep_len, f"env.elapsed_steps = {steps} is not the episode "
+                       f"length {ep_len}"))
+    for ok, why in checks:
+        if not ok:
+            raise CheckpointError(f"{path}: {why}")
+
+
+def load(trainer, arrays, path="checkpoint"):
+    """Restore a trainer from a checkpoint's arrays, every one checked first."""
+    expected = expected_state(trainer)
+    checkpoint.check_against(arrays, expected, path, nan_at=NAN_BEFORE_FIRST_EVAL)
+    check_counters(arrays, trainer.config, path)
+    try:
+        trainer.rollout.load_state(arrays, path)
+        trainer.agent.load_state(arrays, path)
+        trainer.rewards.load_state(arrays, "ppo.ret_rms", path)
+    except ValueError as exc:
+        raise CheckpointError(str(exc)) from exc
+    trainer.obs_n = arrays["loop.obs_n"].copy()
+    trainer.t, trainer.ep_len, trainer.episodes, trainer.rollouts = (
+        int(v) for v in arrays["loop.counters"])
+    for name, value in zip(FLOATS, arrays["loop.floats"], strict=True):
+        setattr(trainer, name, float(value))
+    trainer.recent = deque(arrays["loop.recent"].tolist(), maxlen=10)
+    gens = {f"rng.{name}": getattr(trainer, name) for name in GENERATORS}
+    gens["rng.eval_env"] = trainer.eval_env.unwrapped.np_random
+    for key, gen in gens.items():
+        _restore(set_rng_state_json, path, key, gen, arrays[key])
+    if "env.sim_state" not in expected:
+        raise CheckpointError(f"{path}: exact resume of PPO needs a MuJoCo environment")
+    _restore(restore_env_state, path, "env.sim_state, env.rng", trainer.env, arrays)
+    trainer.saved_step = trainer.t
+    rundir.truncate_progress(trainer.out / "progress.csv", trainer.t, PPO_COLUMNS)
+
+
+def _restore(setter, path, key, *args):
+    try:
+        setter(*args)
+    except ValueError as exc:
+        raise CheckpointError(f"{path}: {key}: {exc}") from exc
+
+
+def run_config(run_dir, total_steps=None):
+    """The PPO run's validated config from its ``config.json``."""
+    path = Path(run_dir) / "config.json"
+    try:
+        data = json.loads(path.read_text())
+        values = dict(data["config"])
+    except FileNotFoundError:
+        raise rundir.RunDirError(f"{path} is missing; the run cannot be resumed") from None
+    except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as exc:
+        raise rundir.RunDirError(f"{path} holds no readable config: {exc}") from exc
+    if total_steps is not None:
+        values["total_steps"] = int(total_steps)
+    try:
+        return ppo_from_dict(values)
+    except (TypeError, ValueError) as exc:
+        raise rundir.RunDirError(f"{path} holds an invalid PPO config: {exc}") from exc
+
+
+def check_meta(meta, config, path):
+    """Refuse a checkpoint of another run: algorithm, config (but total_steps) and env."""
+    if meta.get("algo") != "ppo":
+        raise CheckpointError(f"{path} is not a PPO checkpoint (algo = {meta.get('algo')!r})")
+    try:
+        recorded = ppo_from_dict(meta["config"]).to_dict()
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CheckpointError(f"{path} has an invalid PPO config: {exc}") from exc
+    for key, mine in config.to_dict().items():
+        if key not in rundir.MAY_CHANGE_ON_RESUME and recorded[key] != mine:
+            raise CheckpointError(f"{path} was written with {key}={recorded[key]!r}, but the "
+                                  f"run's config.json has {key}={mine!r}; it belongs to "
+                                  "another run")
+
+
+def resume(run_dir, total_steps=None, env=None):
+    """A PPOTrainer restored from ``run_dir/checkpoint.npz``, holding the run's lock."""
+    from teac_np.ppo.trainer import PPOTrainer
+
+    run_dir = Path(run_dir)
+    path = run_dir / "checkpoint.npz"
+    if not path.is_file():
+        raise CheckpointError(f"no checkpoint at {path}")
+    lock = rundir.RunLock(run_dir).acquire()
+    try:
+        meta = checkpoint.read_meta(path)
+        config = run_config(run_dir, total_steps)
+        trusted_env_id(config.env, env, f"{run_dir / 'config.json'}")
+        check_meta(meta, config, path)
+        trainer = PPOTrainer(config, run_dir)
+        for key, want in (("obs_dim", trainer.agent.obs_dim), ("act_dim", trainer.agent.act_dim)):
+            if meta.get(key) != want:
+                raise CheckpointError(f"{path} was written for {key}={meta.get(key)!r}, but "
+                                      f"{config.env} has {key}={want}")
+        arrays, _ = checkpoint.load(path, expected_state(trainer))
+        load(trainer, arrays, str(path))
+        trainer.last_info = rundir.last_info(meta, path)
+    except BaseException:
+        lock.release()
+        raise
+    trainer._lock = lock
+    return trainer

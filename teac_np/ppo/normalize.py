@@ -1,0 +1,102 @@
+"""Running normalisers: observations by their running mean and variance, rewards by the
+running standard deviation of the discounted return (``derivations/running_normalisers.md``).
+
+Both follow the statistics that CleanRL's wrappers and SB3's ``VecNormalize`` keep: the
+count starts at 1e-4 (a prior of mean 0, variance 1 with that weight), batches are merged
+by Chan et al.'s parallel rule, and ``x / sqrt(var + 1e-8)`` is clipped to ±clip. Their
+state is a few arrays, saved in the checkpoint and checked on load (count ≥ 0, var ≥ 0).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+PRIOR_COUNT = 1e-4
+EPS = 1e-8
+
+
+class RunningMeanStd:
+    """Mean, variance and count of every sample seen; shape ``shape`` per sample."""
+
+    def __init__(self, shape=()):
+        self.mean = np.zeros(shape, np.float64)
+        self.var = np.ones(shape, np.float64)
+        self.count = PRIOR_COUNT
+
+    def update(self, batch):
+        """Merge a batch (N, *shape) (Chan et al., 1979): with n = count + N and δ the
+        difference of the means, mean ← mean + δ N/n and
+        var ← (count·var + N·var_batch + δ² count N / n) / n."""
+        batch = np.asarray(batch, np.float64)
+        b_mean, b_var, b_count = batch.mean(axis=0), batch.var(axis=0), batch.shape[0]
+        delta = b_mean - self.mean
+        total = self.count + b_count
+        m2 = self.var * self.count + b_var * b_count + delta**2 * self.count * b_count / total
+        self.mean = self.mean + delta * b_count / total
+        self.var = m2 / total
+        self.count = total
+
+    def state(self, prefix):
+        return {f"{prefix}.mean": self.mean.copy(), f"{prefix}.var": np.array(self.var),
+                f"{prefix}.count": np.array(self.count, np.float64)}
+
+    def load_state(self, arrays, prefix, path="checkpoint"):
+        """Restore, refusing a count below 0 or a negative variance in one line each."""
+        count, var = float(arrays[f"{prefix}.count"]), np.asarray(arrays[f"{prefix}.var"])
+        if not count >= 0:
+            raise ValueError(f"{path}: {prefix}.count = {count} is negative (a count is >= 0)")
+        if np.any(var < 0):
+            raise ValueError(f"{path}: {prefix}.var holds {float(var.min())}, below 0 (a "
+                             "variance is >= 0)")
+        self.mean = np.array(arrays[f"{prefix}.mean"], np.float64)
+        self.var = np.array(var, np.float64)
+        self.count = count
+
+
+class ObsNormalizer:
+    """``clip((s − mean) / sqrt(var + 1e-8), ±clip)``; ``enabled`` false passes s through."""
+
+    def __init__(self, obs_dim, clip=10.0, enabled=True):
+        self.rms = RunningMeanStd((obs_dim,))
+        self.clip, self.enabled = float(clip), bool(enabled)
+
+    def __call__(self, obs):
+        """Normalise with the current statistics (nothing is updated). obs: (..., S)"""
+        obs = np.asarray(obs, np.float64)
+        if not self.enabled:
+            return obs
+        return np.clip((obs - self.rms.mean) / np.sqrt(self.rms.var + EPS), -self.clip, self.clip)
+
+    def update(self, obs):
+        """Count one observation (S,), then normalise it."""
+        if self.enabled:
+            self.rms.update(np.asarray(obs, np.float64)[None])
+        return self(obs)
+
+
+class RewardScaler:
+    """``r / sqrt(var(G) + 1e-8)`` clipped to ±clip, where G ← γ G + r is the running
+    discounted return of the episode in progress (reset to 0 when an episode ends)."""
+
+    def __init__(self, gamma, clip=10.0, enabled=True):
+        self.rms = RunningMeanStd(())
+        self.gamma, self.clip, self.enabled = float(gamma), float(clip), bool(enabled)
+        self.ret = 0.0
+
+    def __call__(self, reward, ended):
+        """Count one reward (its return), scale it; ``ended``: the episode ended here."""
+        if not self.enabled:
+            return float(reward)
+        self.ret = self.ret * self.gamma + float(reward)
+        self.rms.update(np.array([self.ret]))
+        scaled = float(np.clip(reward / np.sqrt(self.rms.var + EPS), -self.clip, self.clip))
+        if ended:
+            self.ret = 0.0
+        return scaled
+
+    def state(self, prefix):
+        return {**self.rms.state(prefix), f"{prefix}.ret": np.array(self.ret, np.float64)}
+
+    def load_state(self, arrays, prefix, path="checkpoint"):
+        self.rms.load_state(arrays, prefix, path)
+        self.ret = float(arrays[f"{prefix}.ret"])
