@@ -26,13 +26,20 @@ except ImportError:  # the layout before the subpackages
     from teac_np.config import make_config
 
 CASES = {
-    "teac": {}, "sac": {"variant": "sac"}, "trust-region": {"variant": "trust-region"},
+    "teac": {}, "sac-eq48": {"variant": "sac", "dual_param": "direct", "dual_optimizer": "sgd"},
+    "sac-haarnoja": {"variant": "sac"},
+    "sac-sb3-numerics": {"variant": "sac", "critic_loss_half": True, "tanh_eps": 1e-6},
+    "trust-region": {"variant": "trust-region"},
     "published-code": {"variant": "published-code"}, "dual-adam": {"dual_optimizer": "adam"},
     "more": {"eta_rule": "more"}, "gac": {"eta_rule": "gac"}, "refresh3": {"old_policy_refresh": 3},
     "log-duals": {"dual_param": "log"}, "no-squash": {"squash": False},
     "exact-kl": {"target_kl": "exact"},
 }
 OBS, ACT, N, UPDATES = 11, 3, 100, 12
+# Cases renamed since a reference file was saved: new name -> the name such a file holds.
+# (The sac preset stepped β directly by Eq. 48 until it became Haarnoja et al.'s log β with
+# Adam; "sac-eq48" sets the former explicitly, so it must reproduce the former "sac".)
+FORMER_NAMES = {"sac-eq48": "sac"}
 
 
 def run_case(overrides, dtype):
@@ -77,9 +84,16 @@ def main(argv):
         print(f"saved {len(arrays)} arrays to {argv[1]}")
         return 0
     ref = np.load(argv[1])
+    renamed = {f"{old}/": f"{new}/" for new, old in FORMER_NAMES.items()}
+    if not any(k.startswith(tuple(renamed)) for k in ref.files):  # saved after the rename
+        renamed = {}
+    compared = set()
     worst, unequal = {}, 0
     for key in ref.files:
-        a, b = ref[key], arrays.get(key)
+        prefix = next((p for p in renamed if key.startswith(p)), None)
+        ours = renamed[prefix] + key[len(prefix):] if prefix else key
+        compared.add(ours)
+        a, b = ref[key], arrays.get(ours)
         if b is None or a.shape != b.shape:
             print(f"missing or reshaped: {key}")
             unequal += 1
@@ -89,6 +103,9 @@ def main(argv):
             case = key.rsplit("/", 1)[0]
             diff = float(np.max(np.abs(a.astype(np.float64) - b.astype(np.float64))))
             worst[case] = max(worst.get(case, 0.0), diff)
+    new_cases = sorted({k.split("/")[0] for k in arrays if k not in compared})
+    if new_cases:
+        print(f"cases with no reference in {argv[1]} (not compared): {', '.join(new_cases)}")
     for case, diff in sorted(worst.items()):
         print(f"{case}: largest difference {diff:.3e}")
     print(f"{len(ref.files) - unequal} of {len(ref.files)} reference arrays equal")

@@ -72,8 +72,10 @@ def test_eq49_log_parameterised_duals_stay_positive():
 # --- special cases and variants ----------------------------------------------------------
 
 
-def test_eq41_eq45_eq48_alpha_zero_is_sac():
-    agent = make_agent("sac", beta_init=0.6)
+def _sac_first_update(**overrides):
+    """One update of the sac variant from β = 0.6: ``(agent, run, β's gradient)``, with the
+    critic and actor gradients checked against SAC's losses (α ≡ 0)."""
+    agent = make_agent("sac", beta_init=0.6, **overrides)
     run = run_update(agent)
     s, a, r, s2, d = run.batch
     gamma, beta, snap = agent.config.gamma, 0.6, run.snap
@@ -89,8 +91,22 @@ def test_eq41_eq45_eq48_alpha_zero_is_sac():
     assert_grad(check_grad("SAC actor", sac_actor_loss, actor.flat, run.seen["actor"], TOL, H))
     logp = policy_sample(snap.actor, s, run.xi[:N])[2]
     eta = -float(ACT)
-    assert agent.beta == pytest.approx(beta - agent.config.lr_beta * (-eta - np.mean(logp)))
     assert agent.alpha == 0.0
+    return agent, -eta - np.mean(logp)
+
+
+def test_eq41_eq45_eq48_alpha_zero_is_sac_with_log_beta_by_adam():
+    """The sac preset: Haarnoja et al.'s temperature, log β stepped by Adam on Eq. 48's
+    gradient. Adam's first step is lr · g / (|g| + ε) on log β."""
+    agent, g = _sac_first_update()
+    lr = agent.config.lr_beta
+    assert agent.beta == pytest.approx(0.6 * np.exp(-lr * g / (abs(g) + 1e-8)), rel=1e-6)
+
+
+def test_eq41_eq45_eq48_alpha_zero_with_eq48_direct_step():
+    """sac-eq48: the same SAC losses, β stepped directly by Eq. 48 and 49's plain step."""
+    agent, g = _sac_first_update(dual_param="direct", dual_optimizer="sgd")
+    assert agent.beta == pytest.approx(0.6 - agent.config.lr_beta * g)
 
 
 def test_eq41_eq45_beta_zero_is_trust_region():

@@ -2,11 +2,17 @@
 
 from __future__ import annotations
 
+import dataclasses
+import re
+
 import pytest
 from helpers_sweep import cli, write_spec
 
 from teac_np.training.runner import config_flags
+from teac_np.training.config import TEACConfig
 from teac_np.training.sweep_spec import SpecError, expand, load_spec
+
+DEFAULTS = {f.name: f.default for f in dataclasses.fields(TEACConfig)}
 
 BASE = {"base": {"env": "Hopper-v5", "total_steps": 2000}}
 
@@ -123,5 +129,32 @@ def test_every_committed_spec_still_makes_the_runs_its_committed_sweep_recorded(
         runs = {r.name: r.config.to_dict() for r in expand(load_spec(spec), str(spec))}
         assert set(runs) == set(record["runs"]), f"{spec.name}: other runs than {record_path}"
         for name, config in runs.items():
-            assert config == record["runs"][name]["config"], (
+            recorded = record["runs"][name]["config"]
+            assert {k: config[k] for k in recorded} == recorded, (
                 f"{spec.name}: run {name} now has another config than {record_path} records")
+            added = {k: v for k, v in config.items() if k not in recorded}  # fields added since
+            assert added == {k: DEFAULTS[k] for k in added}, (
+                f"{spec.name}: run {name} sets fields its record does not have: {added}")
+
+
+def test_variants_table_sets_fields_for_one_variant_only(tmp_path):
+    """[variants.sac] applies to the sac runs and stays out of their paths."""
+    spec = {"grid": {"variant": ["teac", "sac"], "seed": [0]},
+            "variants": {"sac": {"dual_param": "direct", "dual_optimizer": "sgd"}}}
+    runs = {r.name: r.config for r in expand(spec)}
+    assert set(runs) == {"variant=teac/seed=0", "variant=sac/seed=0"}
+    assert (runs["variant=sac/seed=0"].dual_param, runs["variant=sac/seed=0"].dual_optimizer) \
+        == ("direct", "sgd")
+    assert runs["variant=teac/seed=0"].dual_optimizer == "adam"
+
+
+@pytest.mark.parametrize("variants, message", [
+    ({"sca": {"tau": 0.1}}, "[variants.sca]: unknown variant"),
+    ({"sac": {"tua": 0.1}}, "unknown config field 'tua'"),
+    ({"sac": {"seed": 1}}, "seed is set in more than one place"),
+    ({"sac": {"tau": "big"}}, "tau must be float"),
+])
+def test_variants_table_errors_name_the_table_and_key(variants, message):
+    spec = {"grid": {"variant": ["teac", "sac"], "seed": [0]}, "variants": variants}
+    with pytest.raises(SpecError, match=re.escape(message)):
+        expand(spec, "s.toml")

@@ -79,8 +79,9 @@ def check_critic_target_exact_kl(rng):
 def check_critic_loss(rng):
     """Eq. 42: d L / d Q_φj for both critics, the target y held fixed."""
     q, y = rng.standard_normal((2, 6)), rng.standard_normal(6)
-    return [check_grad("Eq. 42 critic_loss d_q", lambda: losses.critic_loss(q, y)[0], q,
-                       losses.critic_loss(q, y)[1]["q"])]
+    return [check_grad(f"Eq. 42 critic_loss{' with ½' if half else ''} d_q",
+                       lambda half=half: losses.critic_loss(q, y, half)[0], q,
+                       losses.critic_loss(q, y, half)[1]["q"]) for half in (False, True)]
 
 
 def check_actor_loss(rng):

@@ -114,19 +114,20 @@ def _actor_inputs(rng, batch=4, act_dim=3):
 
 
 def check_sample_path(rng):
-    """Gradient of ⟨g_a, a⟩ + ⟨g_l, log π⟩ w.r.t. μ and ℓ through u = μ + σξ."""
+    """Gradient of ⟨g_a, a⟩ + ⟨g_l, log π⟩ w.r.t. μ and ℓ through u = μ + σξ: squashed,
+    unsquashed, and squashed with the ε of Stable-Baselines3's tanh correction."""
     out = []
-    for squash in (True, False):
+    for squash, eps in ((True, 0.0), (False, 0.0), (True, 0.05)):
         mu, log_std, xi = _actor_inputs(rng)
         g_a, g_l = rng.standard_normal(mu.shape), rng.standard_normal(mu.shape[0])
 
-        def f(mu=mu, log_std=log_std, xi=xi, g_a=g_a, g_l=g_l, squash=squash):
-            _, a, logp = dist.sample(mu, log_std, xi, squash)
+        def f(mu=mu, log_std=log_std, xi=xi, g_a=g_a, g_l=g_l, squash=squash, eps=eps):
+            _, a, logp = dist.sample(mu, log_std, xi, squash, eps)
             return np.sum(a * g_a) + np.sum(logp * g_l)
 
-        u, _, _ = dist.sample(mu, log_std, xi, squash)
-        d_mu, d_ls = dist.sample_backward(g_a, g_l, None, mu, log_std, xi, u, squash)
-        tag = "tanh-Gaussian" if squash else "Gaussian"
+        u, _, _ = dist.sample(mu, log_std, xi, squash, eps)
+        d_mu, d_ls = dist.sample_backward(g_a, g_l, None, mu, log_std, xi, u, squash, eps)
+        tag = ("tanh-Gaussian" if squash else "Gaussian") + (f" (ε = {eps})" if eps else "")
         out += [check_grad(f"{tag} sample d_mu", f, mu, d_mu),
                 check_grad(f"{tag} sample d_log_std", f, log_std, d_ls)]
     return out
@@ -138,13 +139,18 @@ def check_log_prob(rng):
     u = rng.uniform(-2.0, 2.0, mu.shape)
     g = rng.standard_normal(mu.shape[0])
 
-    def f():
-        return np.sum(dist.log_prob_from_u(u, mu, log_std) * g)
+    out = []
+    for eps in (0.0, 0.05):  # the exact correction, and one with ε (tanh_eps)
+        def f(eps=eps):
+            return np.sum(dist.log_prob_from_u(u, mu, log_std, eps=eps) * g)
 
-    d_u, d_mu, d_ls = (d * g[:, None] for d in dist.log_prob_from_u_grads(u, mu, log_std))
-    return [check_grad("old-policy log π d_u", f, u, d_u),
-            check_grad("log π d_mu (u fixed)", f, mu, d_mu),
-            check_grad("log π d_log_std (u fixed)", f, log_std, d_ls)]
+        grads = dist.log_prob_from_u_grads(u, mu, log_std, eps=eps)
+        d_u, d_mu, d_ls = (d * g[:, None] for d in grads)
+        tag = f" (ε = {eps})" if eps else ""
+        out += [check_grad(f"old-policy log π d_u{tag}", f, u, d_u),
+                check_grad(f"log π d_mu (u fixed){tag}", f, mu, d_mu),
+                check_grad(f"log π d_log_std (u fixed){tag}", f, log_std, d_ls)]
+    return out
 
 
 def check_kl(rng):

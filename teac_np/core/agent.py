@@ -123,11 +123,11 @@ class TEACAgent:
         """π_θ and π_θ̂ on s and on s', sampled with noise ξ: ``(at_s, at_s2)``, two
         :class:`PolicyHalf`. One stacked call on [s; s'] serves both halves (neither policy
         changes between Eq. 41 and Eq. 45; performance.md, "One call on [s; s']")."""
-        n, squash = s.shape[0], self.config.squash
+        n, squash, eps = s.shape[0], self.config.squash, self.config.tanh_eps
         states = np.concatenate([s, s2], axis=0)  # (2N, obs_dim)
         mu, log_std, cache = self.actor.forward(states, self._work["actor"])  # (2N, A)
         mu_old, log_std_old = self.old_actor.predict(states, self._work["old_actor"])
-        u, a, logp = dist.sample(mu, log_std, xi, squash)  # ã (rows :N) and a' (rows N:)
+        u, a, logp = dist.sample(mu, log_std, xi, squash, eps)  # ã (rows :N), a' (rows N:)
         logp_old, p_u_old = self._old_log_prob(u, mu_old, log_std_old, xi_old)
         both = {"xi": xi, "mu": mu, "log_std": log_std, "u": u, "a": a, "logp": logp,
                 "mu_old": mu_old, "log_std_old": log_std_old, "logp_old": logp_old,
@@ -160,7 +160,7 @@ class TEACAgent:
         """Eq. 42 and its gradient in φ (Eq. 9, both critics), written into the critics'
         gradient buffer. Returns the loss."""
         q, cache = self.critic.forward(s, a, self._work["critic"])  # (2, N)
-        loss_q, g_q = losses.critic_loss(q, y)
+        loss_q, g_q = losses.critic_loss(q, y, half=self.config.critic_loss_half)
         self.critic.param_grad(g_q["q"], cache, out=self._critic_grad,
                                work=self._work["backward"])
         return loss_q
@@ -180,7 +180,7 @@ class TEACAgent:
         d_u_old = None if pi.p_u_old is None else g_pi["logp_old"][:, None] * pi.p_u_old
         d_mu, d_log_std = dist.sample_backward(d_a, g_pi["logp"], d_u_old, mu=pi.mu,
                                                log_std=pi.log_std, xi=pi.xi, u=pi.u,
-                                               squash=cfg.squash)
+                                               squash=cfg.squash, eps=cfg.tanh_eps)
         self.actor.param_grad(d_mu, d_log_std, pi.cache, out=self._actor_grad,
                               work=self._work["backward"])
         return loss_pi, q_pi_min
@@ -231,16 +231,16 @@ class TEACAgent:
 
         Returns ``(logp_old (2N,), ∂logp_old/∂u (2N, A) or None)``.
         """
-        squash = self.config.squash
+        squash, eps = self.config.squash, self.config.tanh_eps
         if self.config.old_logp_source == "same-action":
-            logp_old = dist.log_prob_from_u(u, mu_old, log_std_old, squash)
+            logp_old = dist.log_prob_from_u(u, mu_old, log_std_old, squash, eps)
             p_u = None
             if self.config.actor_old_term:
-                p_u = dist.log_prob_from_u_grads(u, mu_old, log_std_old, squash)[0]
+                p_u = dist.log_prob_from_u_grads(u, mu_old, log_std_old, squash, eps)[0]
             return logp_old, p_u
         if xi_old is None:
             xi_old = self.rng.standard_normal(u.shape).astype(u.dtype)
-        _, _, logp_old = dist.sample(mu_old, log_std_old, xi_old, squash)
+        _, _, logp_old = dist.sample(mu_old, log_std_old, xi_old, squash, eps)
         return logp_old, None
 
     def _eta(self, entropy, mu_old, log_std_old, xi):
@@ -249,7 +249,8 @@ class TEACAgent:
         if rule == "constant":
             return self.eta_const
         if rule == "more":
-            _, _, logp_old_own = dist.sample(mu_old, log_std_old, xi, self.config.squash)
+            _, _, logp_old_own = dist.sample(mu_old, log_std_old, xi, self.config.squash,
+                                             self.config.tanh_eps)
             return losses.eta_more(self.config.eta_gamma, -losses.mean(logp_old_own), self.e0)
         return losses.eta_gac(self.config.eta_gamma, entropy, self.e0)
 

@@ -7,6 +7,9 @@ Notation (per state, ``A`` action dimensions, ``B`` states in a batch):
     log π(a|s) = log N(u; μ, σ²) − Σ log(1 − tanh² u)
     log(1 − tanh² u) = 2 (log 2 − u − softplus(−2u))   (stable for any u)
 
+An optional ε > 0 replaces the correction by Σ log(1 − tanh² u + ε), computed as written
+(Stable-Baselines3's form, ε = 1e-6 there); ε = 0, the default, is the exact density.
+
 ``derivations/tanh_gaussian.md`` derives every gradient used here. With ``squash=False``
 the tanh is dropped (a = u, no correction): the unsquashed Gaussian of the closed-form
 experiments.
@@ -34,14 +37,25 @@ def softplus(x):
     return np.maximum(x, 0.0) + np.log1p(np.exp(-np.abs(x)))
 
 
-def tanh_log_det(u):
-    """Σ_j log(1 − tanh² u_j) = Σ_j 2 (log 2 − u_j − softplus(−2 u_j)). u: (..., A) -> (...)."""
+def tanh_log_det(u, eps=0.0):
+    """Σ_j log(1 − tanh² u_j) = Σ_j 2 (log 2 − u_j − softplus(−2 u_j)). u: (..., A) -> (...).
+
+    With ``eps`` > 0: Σ_j log(1 − tanh² u_j + ε), from tanh as written.
+    """
+    if eps:
+        t = np.tanh(u)
+        return _sum_last(np.log(1.0 - t * t + eps))
     return 2.0 * _sum_last(LOG_2 - u - softplus(-2.0 * u))
 
 
-def tanh_log_det_grad(u):
-    """d/du of :func:`tanh_log_det`: −2 tanh(u). (..., A)."""
-    return -2.0 * np.tanh(u)
+def tanh_log_det_grad(u, eps=0.0):
+    """d/du of :func:`tanh_log_det`: −2 tanh(u), or −2 t (1 − t²) / (1 − t² + ε) with t =
+    tanh u when ``eps`` > 0. (..., A)."""
+    t = np.tanh(u)
+    if eps:
+        one_minus = 1.0 - t * t
+        return -2.0 * t * one_minus / (one_minus + eps)
+    return -2.0 * t
 
 
 def gaussian_log_prob(u, mu, log_std):
@@ -50,7 +64,7 @@ def gaussian_log_prob(u, mu, log_std):
     return _sum_last(-0.5 * z * z - log_std) - 0.5 * LOG_2PI * u.shape[-1]
 
 
-def log_prob_from_u(u, mu, log_std, squash=True):
+def log_prob_from_u(u, mu, log_std, squash=True, eps=0.0):
     """log π(a|s) of the action a = tanh(u) under the Gaussian (μ, ℓ), computed from u.
 
     This is how the *old* policy's density is evaluated at the current policy's action
@@ -58,24 +72,25 @@ def log_prob_from_u(u, mu, log_std, squash=True):
     """
     logp = gaussian_log_prob(u, mu, log_std)
     if squash:
-        logp = logp - tanh_log_det(u)
+        logp = logp - tanh_log_det(u, eps)
     return logp
 
 
-def log_prob_from_u_grads(u, mu, log_std, squash=True):
+def log_prob_from_u_grads(u, mu, log_std, squash=True, eps=0.0):
     """Partial derivatives of :func:`log_prob_from_u` with u, μ and ℓ independent.
 
     Returns ``(d_u, d_mu, d_log_std)``, each (..., A):
         ∂/∂u = −z/σ + 2 tanh u  (the last term only when squashed),  z = (u − μ)/σ
         ∂/∂μ =  z/σ
         ∂/∂ℓ =  z² − 1
+    (with ε > 0 the tanh term of ∂/∂u is :func:`tanh_log_det_grad`'s, negated).
     """
     inv_std = np.exp(-log_std)
     z = (u - mu) * inv_std
     d_mu = z * inv_std
     d_u = -d_mu
     if squash:
-        d_u = d_u - tanh_log_det_grad(u)
+        d_u = d_u - tanh_log_det_grad(u, eps)
     return d_u, d_mu, z * z - 1.0
 
 
@@ -85,13 +100,13 @@ def sample_action(mu, log_std, xi, squash=True):
     return u, (np.tanh(u) if squash else u)
 
 
-def sample(mu, log_std, xi, squash=True):
+def sample(mu, log_std, xi, squash=True, eps=0.0):
     """Reparameterised sample with explicit noise ξ: returns ``(u, a, log π(a|s))``."""
     u, a = sample_action(mu, log_std, xi, squash)
-    return u, a, log_prob_from_u(u, mu, log_std, squash)
+    return u, a, log_prob_from_u(u, mu, log_std, squash, eps)
 
 
-def sample_backward(d_a, d_logp, d_u_extra, mu, log_std, xi, u, squash=True):
+def sample_backward(d_a, d_logp, d_u_extra, mu, log_std, xi, u, squash=True, eps=0.0):
     """Gradients of a sample ``(u, a, log π)`` with respect to μ and ℓ, through u = μ + σξ.
 
     Upstream gradients: d_a (..., A) on the action, d_logp (...) on log π, and d_u_extra
@@ -99,10 +114,11 @@ def sample_backward(d_a, d_logp, d_u_extra, mu, log_std, xi, u, squash=True):
     With the reparameterisation, the total derivatives are
         d log π / dμ = 2 tanh u,   d log π / dℓ = 2 tanh(u) σ ξ − 1   (squashed)
     which this function obtains by chaining the partials of :func:`log_prob_from_u_grads`.
-    Returns ``(d_mu, d_log_std)``.
+    ``eps`` is the ε of the tanh correction (:func:`tanh_log_det`). Returns
+    ``(d_mu, d_log_std)``.
     """
     std = np.exp(log_std)
-    p_u, p_mu, p_ls = log_prob_from_u_grads(u, mu, log_std, squash)
+    p_u, p_mu, p_ls = log_prob_from_u_grads(u, mu, log_std, squash, eps)
     if d_logp is None:  # no gradient on log π: only the action path
         d_logp = np.zeros(u.shape[:-1], dtype=u.dtype)
     g_logp = d_logp[..., None]

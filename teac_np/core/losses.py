@@ -65,14 +65,17 @@ def critic_target_exact_kl(r, done, q_targ, logp, kl, alpha, beta, gamma):
     return y, grads
 
 
-def critic_loss(q, y):
+def critic_loss(q, y, half=False):
     """Eq. 42: L(φ) = Σ_j (1/N) Σ_i (Q_φj(s_i, a_i) − y_i)², y held fixed.
 
     q: (2, N), y: (N,). Returns ``(loss, {"q": (2, N)})``; Eq. 9 is this gradient chained
-    through ∇_φ Q_φ (with Eq. 8's ½ the factor 2 below would be 1).
+    through ∇_φ Q_φ. ``half`` multiplies the loss by Eq. 8's ½, as Stable-Baselines3 does:
+    the gradient halves, which moves an Adam step only through Adam's ε.
     """
     diff = q - y  # (2, N)
     n = q.shape[-1]
+    if half:
+        return float(0.5 * np.sum(diff * diff) / n), {"q": diff / n}
     return float(np.sum(diff * diff) / n), {"q": 2.0 * diff / n}
 
 

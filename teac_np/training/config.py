@@ -26,7 +26,11 @@ VARIANT_PRESETS = {
     # critic's target under Adam (stage 2; derivations/divergence.md)
     "teac": {"dual_optimizer": "adam", "log_std_min": -5.0},
     "paper": {},  # the paper exactly as written: Eq. 41 with one sample, Eq. 49's plain step
-    "sac": {"alpha_init": 0.0, "learn_alpha": False},
+    # SAC with Haarnoja et al. (2018c)'s automatic temperature, the paper's SAC baseline: α ≡ 0
+    # and log β learned by Adam against the target entropy −dim A (sac-haarnoja). Eq. 48's
+    # direct projected step on β (sac-eq48) is ``--dual-param direct --dual-optimizer sgd``.
+    "sac": {"alpha_init": 0.0, "learn_alpha": False, "dual_param": "log",
+            "dual_optimizer": "adam"},
     "trust-region": {"beta_init": 0.0, "learn_beta": False},
     "published-code": {
         "old_logp_source": "independent-sample",
@@ -43,7 +47,7 @@ class TEACConfig:
 
     # --- the algorithm -------------------------------------------------------------------
     variant: str = "teac"
-    """Which algorithm: teac (the paper's equations, Adam on the duals, log-std ≥ −5), paper (exactly as written), sac, trust-region or published-code."""
+    """Which algorithm: teac (the paper's equations, Adam on the duals, log-std ≥ −5), paper (exactly as written), sac (α ≡ 0, log β by Adam), trust-region or published-code."""
     gamma: float = 0.99
     """Discount γ (Table 1)."""
     tau: float = 0.005
@@ -65,7 +69,7 @@ class TEACConfig:
     dual_param: str = "direct"
     """direct: step α, β and project onto [0, ∞) (Eq. 49); log: step log α, log β (published code)."""
     dual_optimizer: str = "sgd"
-    """sgd: the plain gradient step of Eq. 49 (the paper's); adam: Adam on the duals (teac's default)."""
+    """sgd: the plain gradient step of Eq. 49 (the paper's); adam: Adam on the duals (the teac and sac presets)."""
     lr_alpha: float = 1e-4
     """Learning rate ω_α of α (Table 1)."""
     lr_beta: float = 1e-3
@@ -84,6 +88,10 @@ class TEACConfig:
     """Lower clamp of the policy's log-std (published code: −20; the teac variant: −5)."""
     log_std_max: float = 2.0
     """Upper clamp of the policy's log-std (published code)."""
+    tanh_eps: float = 0.0
+    """ε in the tanh correction Σ log(1 − tanh² u + ε) of log π; 0 is exact (the paper's), Stable-Baselines3 uses 1e-6."""
+    critic_loss_half: bool = False
+    """Halve Eq. 42's critic loss, as Stable-Baselines3 does; the paper's loss has no ½ (it reaches Adam's step only through ε)."""
     # --- networks and optimisation -------------------------------------------------------
     hidden: tuple[int, ...] = (256, 256)
     """Hidden layer widths of the actor and the critics (Table 1: two layers of 256)."""
@@ -109,7 +117,7 @@ class TEACConfig:
     start_steps: int = 10_000
     """Uniform random actions for this many first steps (published code)."""
     update_after: int = 1_000
-    """No updates before this many steps (published code)."""
+    """No updates before this many steps (published code: 1,000); Stable-Baselines3's learning_starts L is start_steps L with update_after L + 1 and update_every 1."""
     update_every: int = 50
     """Run the updates in blocks every this many steps (published code: 50)."""
     updates_per_step: float = 1.0
@@ -267,6 +275,8 @@ def validate(config):
     if config.target_kl == "exact" and config.old_logp_source != "same-action":
         raise ValueError("target_kl 'exact' replaces the log-ratio at the same action; it needs "
                          "old_logp_source 'same-action'")
+    if not (math.isfinite(config.tanh_eps) and 0.0 <= config.tanh_eps <= 0.01):
+        raise ValueError(f"tanh_eps must be in [0, 0.01], got {config.tanh_eps}")
     if config.log_std_min >= config.log_std_max:
         raise ValueError("log_std_min must be below log_std_max")
     if not config.hidden or any(h <= 0 for h in config.hidden):

@@ -12,6 +12,9 @@
     label = ["small", "large"]  # ``label`` (optional) names the group's entry in run paths
     tau = [0.005, 0.1]
 
+    [variants.sac]              # optional: values for the runs of one variant only, not in
+    dual_param = "direct"       # their paths (a run whose variant's preset has since changed)
+
 Every run is ``make_config`` of the base, then its grid and zip values; a run's directory is
 its swept values in spec order, ``seed`` last (``variant=teac/tau=0.01/seed=2``), or the
 zip group's ``label`` in place of the group's other values. Runs are ordered seed-major, so
@@ -29,10 +32,10 @@ import typing
 from dataclasses import dataclass
 from pathlib import Path
 
-from teac_np.training.config import TEACConfig, make_config
+from teac_np.training.config import VARIANTS, TEACConfig, make_config
 from teac_np.training.envs import EnvError, trusted_env_id
 
-SECTIONS = ("base", "grid", "zip")
+SECTIONS = ("base", "grid", "zip", "variants")
 _SAFE = re.compile(r"^[A-Za-z0-9._+-]+$")
 
 
@@ -131,10 +134,28 @@ def expand(spec, where="spec"):
     repeated = {n for n in names if names.count(n) > 1} | (set(names) & set(base))
     if repeated:
         raise SpecError(f"{where}: {sorted(repeated)[0]} is set in more than one place")
-    return _runs(where, base, axes)
+    per_variant = _variants(where, spec.get("variants", {}), types, set(names) | set(base))
+    return _runs(where, base, axes, per_variant)
 
 
-def _runs(where, base, axes):
+def _variants(where, table, types, taken):
+    """``[variants.NAME]`` tables: ``{variant: {field: value}}``, checked like [base]."""
+    out = {}
+    for variant, fields in _table(table, f"{where} [variants]").items():
+        here = f"{where} [variants.{variant}]"
+        if variant not in VARIANTS:
+            raise SpecError(f"{here}: unknown variant; choose from {', '.join(VARIANTS)}")
+        fields = _table(fields, here)
+        for name, value in fields.items():
+            _known(here, name, types)
+            if name in taken or name == "variant":
+                raise SpecError(f"{here}: {name} is set in more than one place")
+            fields[name] = _check_value(here, name, value, types[name])
+        out[variant] = fields
+    return out
+
+
+def _runs(where, base, axes, per_variant=None):
     axes = sorted(axes, key=lambda ax: ax[0] == ("seed",))  # seed last in the path
     seed_axis = [ax for ax in axes if ax[0] == ("seed",)]
     other = [ax for ax in axes if ax[0] != ("seed",)]
@@ -155,6 +176,7 @@ def _runs(where, base, axes):
             if seed_axis:
                 values["seed"] = seed_values[0]
                 parts.append(f"seed={seed_values[0]}")
+            values.update((per_variant or {}).get(values.get("variant", "teac"), {}))
             name = "/".join(parts) or "run"
             runs.append(Run(name, values, _config(where, name, values)))
     for run in runs:

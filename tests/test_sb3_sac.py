@@ -1,0 +1,98 @@
+"""The ``sac`` variant equals Stable-Baselines3's SAC, update for update and step for step.
+
+Needs the bench extra (``pip install -e ".[bench]"``); skips with one line without it.
+The update check is :mod:`teac_np.bench.sb3_sac` (same weights, minibatches and noise, in
+float64); the schedule check runs both training loops and records when they act randomly,
+when they act from the policy and when they update.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("torch", reason="the bench extra is not installed (torch)")
+pytest.importorskip("stable_baselines3", reason="the bench extra is not installed (SB3)")
+
+from teac_np.bench import sb3_sac  # noqa: E402
+from teac_np.training.config import make_config  # noqa: E402
+from teac_np.training.loop import Trainer  # noqa: E402
+
+SB3_NUMERICS = {"critic_loss_half": True, "tanh_eps": 1e-6}
+ROUND_OFF = 1e-13  # float64: measured 5.6e-16 at worst after 100 updates
+
+
+def test_eq40_to_49_sac_equals_sb3_after_1_and_100_updates():
+    diffs = sb3_sac.run(100, checkpoints=(1, 100), **SB3_NUMERICS)
+    for count, per_net in diffs.items():
+        for net, diff in per_net.items():
+            assert diff < ROUND_OFF, f"{net} differs by {diff:.2e} after {count} updates"
+
+
+@pytest.mark.parametrize("ours", [{"critic_loss_half": False, "tanh_eps": 1e-6},
+                                  {"critic_loss_half": True, "tanh_eps": 0.0}],
+                         ids=["no-half", "exact-tanh"])
+def test_each_sb3_choice_is_needed_for_equality(ours):
+    """With one of SB3's choices left at ours, the critics part after one update: the
+    options are what makes the check above exact, not a check too loose to notice."""
+    diffs = sb3_sac.run(1, checkpoints=(1,), **ours)[1]
+    assert diffs["critic"] > 1e-9, diffs
+
+
+def _sb3_schedule(total, learning_starts):
+    """When SB3's SAC acts from its policy and when it trains, by ``num_timesteps``."""
+    import gymnasium as gym
+    from stable_baselines3 import SAC
+
+    model = SAC("MlpPolicy", gym.make("Hopper-v5"), learning_starts=learning_starts,
+                train_freq=1, gradient_steps=1, batch_size=16, buffer_size=total, seed=0,
+                policy_kwargs={"net_arch": [8]}, device="cpu")
+    policy_steps, update_steps = [], []
+    predict = model.predict
+
+    def record_predict(obs, *args, **kwargs):
+        policy_steps.append(model.num_timesteps)
+        return predict(obs, *args, **kwargs)
+
+    def record_train(gradient_steps, batch_size):
+        update_steps.extend([model.num_timesteps] * gradient_steps)
+
+    model.predict, model.train = record_predict, record_train
+    model.learn(total)
+    return policy_steps, update_steps
+
+
+def _our_schedule(total, learning_starts, tmp_path):
+    """The same, for teac-np's loop with SB3's schedule set by flags."""
+    cfg = make_config("sac", hidden=(8,), batch_size=16, buffer_size=total, total_steps=total,
+                      eval_every=total, eval_episodes=1, start_steps=learning_starts,
+                      update_after=learning_starts + 1, update_every=1, updates_per_step=1.0)
+    trainer = Trainer(cfg, tmp_path / "run")
+    policy_steps, update_steps = [], []
+    act, update = trainer.agent.act, trainer.agent.update
+
+    def record_act(obs, deterministic=False):
+        if not deterministic:  # evaluation acts deterministically
+            policy_steps.append(trainer.t)
+        return act(obs, deterministic)
+
+    def record_update(batch, *args, **kwargs):
+        update_steps.append(trainer.t)
+        return update(batch, *args, **kwargs)
+
+    trainer.agent.act, trainer.agent.update = record_act, record_update
+    trainer.run(progress=False)
+    return policy_steps, update_steps
+
+
+def test_sb3_schedule_by_flags_matches_sb3_learn(tmp_path):
+    """SB3's learning_starts=L, train_freq=1, gradient_steps=1 is ``--start-steps L
+    --update-after L+1 --update-every 1``: the same steps are random, the same steps act
+    from the policy, and the updates come after the same environment steps."""
+    total, starts = 300, 100
+    sb3_policy, sb3_updates = _sb3_schedule(total, starts)
+    our_policy, our_updates = _our_schedule(total, starts, tmp_path)
+    assert our_policy == sb3_policy and our_policy[0] == starts
+    assert our_updates == sb3_updates
+    assert len(our_updates) == total - starts and our_updates[0] == starts + 1
+    np.testing.assert_array_equal(np.diff(our_updates), 1)
