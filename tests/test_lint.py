@@ -11,7 +11,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PATHS = ["teac_np", "tests", "scripts", "notebooks"]
+PATHS = ["teac_np", "tests", "scripts", "notebooks", "docs"]
+OUTPUT = {"build"}  # git-ignored build output (the site copies source files into it)
 
 
 def test_ruff_clean():
@@ -26,5 +27,6 @@ def test_ruff_clean():
 def test_lint_paths_are_every_python_directory_of_the_project():
     """A new top-level directory with Python files must be added to PATHS to be linted."""
     dirs = {d.name for d in ROOT.iterdir() if d.is_dir() and not d.name.startswith(".")
-            and not d.name.endswith(".egg-info") and next(d.rglob("*.py"), None)}
+            and not d.name.endswith(".egg-info") and d.name not in OUTPUT
+            and next(d.rglob("*.py"), None)}
     assert dirs <= set(PATHS), sorted(dirs - set(PATHS))

@@ -1,0 +1,38 @@
+"""Write each ``teac-np`` subcommand's ``--help`` text as a Markdown file for ``docs/cli.md``.
+
+The site's command-line page includes these files, so its reference is always the parser's
+own text: a flag added to :class:`teac_np.training.config.TEACConfig` appears there with its
+docstring as help, without an edit to the docs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+
+def subcommands():
+    """``{name: parser}`` for every ``teac-np`` subcommand, in the parser's order."""
+    from teac_np.cli import build_parser
+
+    parser = build_parser()
+    for action in parser._actions:  # argparse keeps the sub-parsers on this action only
+        if isinstance(action, argparse._SubParsersAction):
+            return parser, dict(action.choices)
+    return parser, {}
+
+
+def write(directory: Path) -> list[Path]:
+    """Write ``teac-np.md`` and ``<subcommand>.md`` (a fenced help text each) into ``directory``."""
+    os.environ["COLUMNS"] = "100"  # argparse wraps help text at the terminal's width
+    directory.mkdir(parents=True, exist_ok=True)
+    parser, subs = subcommands()
+    written = []
+    for name, sub in [("teac-np", parser), *subs.items()]:
+        path = directory / f"{name}.md"
+        text = f"```text\n{sub.format_help().rstrip()}\n```\n"
+        if not path.exists() or path.read_text(encoding="utf-8") != text:
+            path.write_text(text, encoding="utf-8")
+        written.append(path)
+    return written
