@@ -9,6 +9,7 @@ environments get one panel each.
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -96,7 +97,8 @@ def plot_runs(run_dirs, out, diagnostics_out=None, by=None):
     against the field's value."""
     import matplotlib
 
-    matplotlib.use("Agg")
+    if "matplotlib.pyplot" not in sys.modules:  # a notebook keeps its inline backend
+        matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     out = Path(out)
