@@ -13,6 +13,7 @@ Subpackages, each importing only those before it (``tests/test_layout.py``):
   ``training.loop`` (the training loop), ``training.evaluate`` (deterministic episodes,
   videos), ``training.checkpoint`` (pickle-free checkpoints and their formats),
   ``training.rundir`` (a run directory's lock and integrity checks),
+  ``training.state_ranges`` (the valid range of every value a checkpoint carries),
   ``training.progress`` (progress bar or lines, Ctrl-C, the progress.csv rows),
   ``training.provenance`` (the commit that made a run), ``training.sweep_spec`` (sweep
   specs), ``training.runner`` (one run's train process), ``training.sweep`` (``teac-np

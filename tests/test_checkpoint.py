@@ -163,21 +163,34 @@ def test_nan_in_a_parameter_array_is_refused(tmp_path, hopper_run, key):
         train.resume(path.parent)
 
 
-@pytest.mark.parametrize("name, value, refused", [
-    ("last_eval", np.nan, False),  # no evaluation yet: the one NaN a checkpoint may hold
-    ("last_eval", np.inf, True),
-    ("ep_return", np.nan, True),
-    ("elapsed", np.nan, True),
+@pytest.fixture(scope="module")
+def early_run(tmp_path_factory):
+    """A 250-step Hopper run, stopped before its first evaluation (at step 300)."""
+    out = tmp_path_factory.mktemp("early")
+    run_tiny(out, total_steps=250)
+    return out
+
+
+NOT_FINITE = "loop.floats contains NaN or inf"
+
+
+@pytest.mark.parametrize("name, value, evaluated, refused", [
+    ("last_eval", np.nan, False, None),  # no evaluation yet: the one NaN a checkpoint may hold
+    ("last_eval", np.nan, True, r"loop.floats\[2\] \(last evaluation\) = nan at step 300"),
+    ("last_eval", np.inf, False, NOT_FINITE),
+    ("ep_return", np.nan, False, NOT_FINITE),
+    ("elapsed", np.nan, False, NOT_FINITE),
 ])
-def test_nan_in_the_loop_floats_passes_only_as_the_last_evaluation(tmp_path, hopper_run, name,
-                                                                    value, refused):
-    path = _copy_run(hopper_run, tmp_path / "run")
+def test_nan_in_the_loop_floats_passes_only_as_the_last_evaluation(tmp_path, hopper_run,
+                                                                    early_run, name, value,
+                                                                    evaluated, refused):
+    path = _copy_run(hopper_run if evaluated else early_run, tmp_path / "run")
     arrays, meta = checkpoint.load(path)
     arrays["loop.floats"] = arrays["loop.floats"].copy()
     arrays["loop.floats"][train.LOOP_FLOATS.index(name)] = value
     checkpoint.save(path, arrays, meta)
     if refused:
-        with pytest.raises(CheckpointError, match="loop.floats contains NaN or inf"):
+        with pytest.raises(CheckpointError, match=refused):
             train.resume(path.parent)
     else:
         trainer = train.resume(path.parent)

@@ -125,7 +125,7 @@ def test_out_of_range_counters_are_refused_and_progress_kept(run, key, value):
         key, np.asarray(value, dtype=np.int64)))
     before = (run / "progress.csv").read_text()
     code, _, err = run_cli("train", "--resume", run)
-    assert_one_line_error(code, err, "out-of-range counters", key)
+    assert_one_line_error(code, err, "is out of range", key)
     assert (run / "progress.csv").read_text() == before
 
 

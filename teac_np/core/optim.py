@@ -73,9 +73,20 @@ class Adam:
         return {"m": self.m.copy(), "v": self.v.copy(), "t": np.array(self.t, dtype=np.int64)}
 
     def load_state(self, state):
-        self.m[...] = state["m"]
-        self.v[...] = state["v"]
-        self.t = int(state["t"])
+        """Restore :meth:`state`; a ValueError, before anything changes, for a state no run
+        of Adam reaches: t not a whole number >= 0 (t = -1 would divide by 1 − β1⁰ = 0 at
+        the next step), m or v of another shape or not finite, or v < 0 (a mean of g²)."""
+        m, v, t = (np.asarray(state[k]) for k in ("m", "v", "t"))
+        if t.shape != () or t.dtype.kind not in "iu" or int(t) < 0:
+            raise ValueError(f"Adam's step count t must be a whole number >= 0, got {t!r}")
+        for name, value in (("m", m), ("v", v)):
+            if value.shape != self.m.shape or not np.isfinite(value).all():
+                raise ValueError(f"Adam's {name} must be finite with shape {self.m.shape}")
+        if (v < 0).any():
+            raise ValueError("Adam's v must be >= 0 (a running mean of squared gradients)")
+        self.m[...] = m
+        self.v[...] = v
+        self.t = int(t)
 
 
 def polyak_update(target, source, kappa):

@@ -298,10 +298,11 @@ def check_range(value, key, path="checkpoint", low=None, high=None, *, low_open=
                 high_open=False, integral=False, why=None):
     """Refuse a value read from a checkpoint that lies outside its valid range.
 
-    ``value`` is a number or an array (every element is checked); ``low`` and ``high`` are
-    the bounds, ``None`` for none, closed unless ``low_open`` / ``high_open``; with
-    ``integral`` every element must also be a whole number (a count kept as a float);
-    ``low == high`` asks for that value exactly. NaN and inf are outside every range.
+    ``value`` is a number (a Python int of any size) or an array (every element is
+    checked); ``low`` and ``high`` are the bounds, ``None`` for none, closed unless
+    ``low_open`` / ``high_open``; with ``integral`` every element must also be a whole
+    number (a count kept as a float); ``low == high`` asks for that value exactly. NaN and
+    inf are outside every range.
     ``why``, if given, says where the bound comes from ("Adam steps once per update").
 
     Raises :class:`CheckpointError` with one line naming the file, the key (and the first
@@ -309,10 +310,10 @@ def check_range(value, key, path="checkpoint", low=None, high=None, *, low_open=
     actor_opt.t = -1 is out of range: must be >= 0 (Adam's step count)``. Returns
     ``value``, so a read can be wrapped: ``t = int(check_range(arrays["t"], "t", path, 0))``.
     """
-    arr = np.asarray(value)
+    arr = np.asarray(value)  # a Python int beyond int64 (a 128-bit state) stays exact
     flat = arr.reshape(-1).astype(np.float64) if arr.dtype.kind == "b" else arr.reshape(-1)
     with np.errstate(invalid="ignore"):
-        bad = ~np.isfinite(flat)
+        bad = np.zeros(flat.shape, bool) if arr.dtype == object else ~np.isfinite(flat)
         if low is not None:
             bad |= (flat <= low) if low_open else (flat < low)
         if high is not None:

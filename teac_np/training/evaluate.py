@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from teac_np.core.agent import TEACAgent
-from teac_np.training import checkpoint
+from teac_np.training import checkpoint, state_ranges
 from teac_np.training.config import check_memory
 from teac_np.training.envs import ActionScaler, EnvError, make_env, trusted_env_id
 
@@ -20,6 +20,10 @@ VIDEO_FORMATS = {".gif": "imageio", ".mp4": "imageio_ffmpeg"}
 
 class VideoError(ValueError):
     """A video that cannot be recorded: bad path, unknown format, missing writer or GL."""
+
+
+class PolicyOutputError(ValueError):
+    """The policy's outputs are not finite: its actor overflows (finite but huge weights)."""
 
 
 def _dims(meta, path):
@@ -43,6 +47,7 @@ def load_agent(path, env=None):
     agent = TEACAgent(obs_dim, act_dim, config, np.random.default_rng(0))
     arrays, _ = checkpoint.load(path, agent.state(), skip=NOT_THE_AGENT)
     checkpoint.check_against(arrays, agent.state(), str(path))
+    state_ranges.check_agent(arrays, config, str(path))
     agent.load_state(checkpoint.agent_state(arrays, meta["format"], agent))
     return agent, config
 
@@ -73,15 +78,32 @@ def deterministic_returns(agent, env, episodes, seed=None, frames=None):
     scale, returns = ActionScaler(env.action_space), []
     for episode in range(episodes):
         obs, _ = env.reset(seed=seed if episode == 0 else None)
-        done, total = False, 0.0
+        done, total, step = False, 0.0, 0
         while not done:
             if frames is not None and episode == 0:
                 frames.append(env.render())
-            obs, r, terminated, truncated, _ = env.step(scale(agent.act(obs, deterministic=True)))
+            action = _finite_action(agent, obs, f"step {step + 1} of episode {episode + 1}")
+            obs, r, terminated, truncated, _ = env.step(scale(action))
             total += float(r)
-            done = terminated or truncated
+            done, step = terminated or truncated, step + 1
         returns.append(total)
     return returns
+
+
+def _finite_action(agent, obs, where):
+    """The deterministic action at ``obs``, or a :class:`PolicyOutputError` (and no NumPy
+    warning) when the actor's forward pass overflows or its action is not finite: a mean μ
+    of ±inf would still give a finite tanh(μ), so the overflow itself is caught."""
+    try:
+        with np.errstate(over="raise", invalid="raise"):
+            action = agent.act(obs, deterministic=True)
+    except FloatingPointError as exc:
+        raise PolicyOutputError(f"the policy's outputs are not finite ({exc} in the actor's "
+                                f"forward pass at {where})") from None
+    if not np.isfinite(action).all():
+        raise PolicyOutputError(f"the policy's outputs are not finite (action {action} at "
+                                f"{where})")
+    return action
 
 
 def _render_env(env_id, max_steps):
@@ -118,8 +140,14 @@ def evaluate_checkpoint(path, episodes=10, seed=12345, video=None, env_id=None):
             f"{path} holds an agent for observation/action dimensions "
             f"{(agent.obs_dim, agent.act_dim)}, but {config.env} has {env_dims}")
     frames = [] if video else None
-    returns = deterministic_returns(agent, env, episodes, seed, frames)
-    env.close()
+    try:
+        returns = deterministic_returns(agent, env, episodes, seed, frames)
+    except PolicyOutputError as exc:
+        largest = float(np.abs(agent.actor.flat).max())
+        raise checkpoint.CheckpointError(f"{path}: {exc}; its actor's weights are finite, "
+                                         f"the largest |weight| {largest:.3g}") from None
+    finally:
+        env.close()
     note = _write_video(video, frames) if video else None
     return float(np.mean(returns)), float(np.std(returns)), returns, note
 

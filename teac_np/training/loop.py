@@ -20,7 +20,7 @@ import numpy as np
 
 from teac_np import __version__
 from teac_np.core.agent import TEACAgent
-from teac_np.training import checkpoint, rundir
+from teac_np.training import checkpoint, rundir, state_ranges
 from teac_np.training.checkpoint import Upto
 from teac_np.training.config import check_memory
 from teac_np.training.envs import (
@@ -266,7 +266,7 @@ class Trainer:
         """Restore from a checkpoint's arrays (checked first) of format ``fmt``."""
         expected = self.expected_state()
         checkpoint.check_against(arrays, expected, path, nan_at=NAN_BEFORE_FIRST_EVAL)
-        rundir.check_counters(arrays, self.buffer.capacity, path)
+        state_ranges.check_run(arrays, self.config, self.env, path)
         self.agent.load_state(checkpoint.agent_state(arrays, fmt, self.agent))
         self.buffer.load_state(arrays)
         self.obs = arrays["loop.obs"].copy()
@@ -317,7 +317,7 @@ def resume(run_dir, total_steps=None, env=None):
         rundir.check_meta(meta, config, path, trainer.agent.obs_dim, trainer.agent.act_dim)
         arrays, _ = checkpoint.load(path, trainer.expected_state())
         trainer.load(arrays, str(path), meta["format"])
-        trainer.last_info = rundir.last_info(meta, path)
+        trainer.last_info = rundir.last_info(meta, path, arrays, config)
     except BaseException:
         lock.release()
         raise

@@ -5,7 +5,7 @@
   never blocks a later resume. A second process is refused with the holder's PID.
 - :func:`run_config`: the run's own ``config.json``, validated, is the truth on resume; the
   checkpoint must agree with it (:func:`check_meta`) in everything but ``total_steps``.
-- :func:`check_counters`: the loop counters and buffer pointer are in range before use.
+- :func:`last_info`: the metadata's diagnostics, each in its range (``state_ranges``).
 - :func:`truncate_progress`: ``progress.csv`` is cut back to its last complete row at or
   before the checkpoint's step (a last line without its newline was cut mid-write).
 """
@@ -18,6 +18,7 @@ import json
 import os
 from pathlib import Path
 
+from teac_np.training import state_ranges
 from teac_np.training.checkpoint import CheckpointError
 from teac_np.training.config import from_dict
 
@@ -132,31 +133,18 @@ def check_meta(meta, config, path, obs_dim=None, act_dim=None):
                                   f"{config.env} has {key}={want}")
 
 
-def check_counters(arrays, capacity, path):
-    """Loop counters and buffer pointers must be non-negative and consistent."""
-    t, ep_len, episodes = (int(v) for v in arrays["loop.counters"])
-    n, ptr = arrays["buffer.obs"].shape[0], int(arrays["buffer.ptr"])
-    problems = []
-    if not (0 <= ep_len <= t and 0 <= episodes <= t):
-        problems.append(f"loop.counters (step, episode length, episodes) = {(t, ep_len, episodes)}")
-    if t < 0 or n != min(t, capacity) or ptr != t % capacity:
-        problems.append(f"buffer.ptr = {ptr} with {n} transitions held (capacity {capacity}, "
-                        f"step {t})")
-    if int(arrays["n_updates"]) < 0:
-        problems.append(f"n_updates = {int(arrays['n_updates'])}")
-    if "env.elapsed_steps" in arrays and int(arrays["env.elapsed_steps"]) < -1:
-        problems.append(f"env.elapsed_steps = {int(arrays['env.elapsed_steps'])}")
-    if problems:
-        raise CheckpointError(f"{path} has out-of-range counters: {'; '.join(problems)}")
-
-
-def last_info(meta, path):
+def last_info(meta, path, arrays=None, config=None):
     """The diagnostics of the last update block, and the counts of the updates since the last
-    evaluation (``progress.INTERVAL_KEYS``), recorded in the metadata, as floats."""
+    evaluation (``progress.INTERVAL_KEYS``), recorded in the metadata, as floats; given the
+    checkpoint's (checked) ``arrays`` and the run's ``config``, each in its valid range
+    (``state_ranges.check_last_info``)."""
     try:
-        return {str(k): float(v) for k, v in dict(meta.get("last_info", {})).items()}
+        info = {str(k): float(v) for k, v in dict(meta.get("last_info", {})).items()}
     except (TypeError, ValueError) as exc:
         raise CheckpointError(f"{path} has malformed last_info metadata: {exc}") from exc
+    if arrays is not None:
+        state_ranges.check_last_info(info, arrays, config, path)
+    return info
 
 
 def truncate_progress(path, step, columns):
