@@ -324,9 +324,10 @@ def check_range(value, key, path="checkpoint", low=None, high=None, *, low_open=
         where = int(np.argmax(bad))
         index = ", ".join(str(int(i)) for i in np.unravel_index(where, arr.shape))
         name = key if arr.ndim == 0 else f"{key}[{index}]"
-        rule = _rule(low, high, low_open, high_open, integral)
-        raise CheckpointError(f"{path}: {name} = {flat[where].item()!r} is out of range: must "
-                              f"be {rule}" + (f" ({why})" if why else ""))
+        rule, bad_value = _rule(low, high, low_open, high_open, integral), flat[where]
+        bad_value = bad_value.item() if isinstance(bad_value, np.generic) else bad_value
+        raise CheckpointError(f"{path}: {name} = {bad_value!r} is out of range: must be "
+                              f"{rule}" + (f" ({why})" if why else ""))
     return value
 
 
