@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import io
 import math
+import re
 
 import numpy as np
 import pytest
@@ -108,6 +109,29 @@ def test_adam_state_restore_without_t_would_differ():
     opt.step(g)
     opt_b.step(g)
     assert not np.allclose(theta_b, theta)
+
+
+@pytest.mark.parametrize("change, words", [
+    ({"t": np.array(-1)}, "t must be a whole number >= 0"),
+    ({"t": np.array(3.0)}, "t must be a whole number >= 0"),
+    ({"t": np.array([3])}, "t must be a whole number >= 0"),
+    ({"m": np.full(4, np.nan)}, "m must be finite with shape (4,)"),
+    ({"v": np.ones(5)}, "v must be finite with shape (4,)"),
+    ({"v": np.array([1.0, -1e-12, 0.0, 1.0])}, "v must be >= 0"),
+])
+def test_adam_load_state_refuses_a_state_no_run_reaches_and_changes_nothing(change, words):
+    """t = -1 would make the next step divide by 1 − β1⁰ = 0; v < 0 would take a root of a
+    negative mean of squares."""
+    opt = Adam(np.zeros(4), lr=1e-2)
+    opt.step(np.arange(4.0))
+    before = {k: np.array(v, copy=True) for k, v in opt.state().items()}
+    with pytest.raises(ValueError, match=re.escape(words)):
+        opt.load_state({**before, **change})
+    after = opt.state()
+    assert all(np.array_equal(before[k], after[k]) for k in before)
+    opt.load_state(before)  # control: the state it came from loads
+    opt.step(np.ones(4))
+    assert opt.t == 2 and np.isfinite(opt.params).all()
 
 
 @pytest.mark.parametrize("lr", [0.0, -1e-3, float("nan")])
