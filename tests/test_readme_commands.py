@@ -20,7 +20,8 @@ def setup_commands():
 def test_ci_runs_the_readmes_test_command():
     _, tests = setup_commands()
     ci_lines = [ln for ln in (ROOT / ".ci" / "run").read_text().splitlines()
-                if ln and not ln.startswith("#") and not ln.startswith(("set ", "cd "))]
+                if ln and not ln.startswith("#") and not ln.startswith(("set ", "cd "))
+                and not ln.startswith("apt-get ")]  # the CI machine's browser, not the project
     assert ci_lines == [tests.strip()]
 
 

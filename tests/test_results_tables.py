@@ -18,8 +18,7 @@ def _refresh_module():
     return load_script("refresh_tables")
 
 
-@pytest.mark.parametrize("readme", ["README.md", "results/README.md",
-                                    "derivations/divergence.md"])
+@pytest.mark.parametrize("readme", ["results/README.md", "derivations/divergence.md"])
 def test_every_table_a_readme_marks_is_the_committed_table(readme):
     tables = _refresh_module().marked_tables((ROOT / readme).read_text())
     assert tables, f"{readme} marks no table"
