@@ -1,0 +1,194 @@
+"""Train a peer implementation (Stable-Baselines3) and evaluate it by teac-np's protocol.
+
+    python -m teac_np.bench.peer_train --algo sac --seed 0 --out runs/sb3-sac/seed=0
+
+The run directory gets what a teac-np run has for the analysis commands: ``config.json``
+(the settings, the peer's versions, this machine) and ``progress.csv`` with teac-np's
+columns. The evaluation is teac-np's: every ``eval_every`` environment steps,
+``eval_episodes`` deterministic episodes on a second environment seeded exactly as
+``teac-np train`` seeds its own (the fifth child of ``SeedSequence(seed)``), which then
+runs on from episode to episode. Columns a peer does not report are NaN; ``beta`` is SAC's
+temperature. SB3 trains after its rollout step returns, so the evaluation at step k sees
+the updates of steps up to k − 1 (teac-np's sees step k's too).
+
+A peer run cannot resume: a run directory that already holds a run is refused, and an
+interrupted run is made again from the start.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+
+from teac_np import __version__
+from teac_np.training.envs import EnvError, make_env
+from teac_np.training.evaluate import deterministic_returns
+from teac_np.training.progress import CSV_COLUMNS, append_row
+from teac_np.training.provenance import code_commit, environment
+
+# SB3's SAC at its own settings with the learning rate and batch of the TEAC paper's Table 1
+# (the settings of SB3's 1,449 on Hopper-v5 quoted in results/README.md).
+SAC_SETTINGS = {"learning_rate": 1e-3, "buffer_size": 1_000_000, "learning_starts": 10_000,
+                "batch_size": 100, "tau": 0.005, "gamma": 0.99, "train_freq": 1,
+                "gradient_steps": 1, "ent_coef": "auto", "target_entropy": "auto",
+                "net_arch": [256, 256]}
+ALGOS = {"sac": SAC_SETTINGS}
+
+
+class PeerError(ValueError):
+    """A peer run that cannot start: the message is one line naming the flag or file."""
+
+
+def eval_seed(seed):
+    """The evaluation environment's seed of a teac-np run with this seed (its loop's)."""
+    return int(np.random.SeedSequence(seed).spawn(5)[4].generate_state(1)[0])
+
+
+class SB3Policy:
+    """An SB3 model as the ``act`` that :func:`deterministic_returns` calls: actions in
+    [−1, 1]^A, which the evaluation maps onto the environment's bounds."""
+
+    def __init__(self, model):
+        self.model = model
+
+    def act(self, obs, deterministic=True):
+        action, _ = self.model.predict(obs, deterministic=deterministic)
+        return self.model.policy.scale_action(np.asarray(action, dtype=np.float64))
+
+
+def _sac(env, settings, seed):
+    from stable_baselines3 import SAC
+
+    kwargs = {k: v for k, v in settings.items() if k != "net_arch"}
+    return SAC("MlpPolicy", env, policy_kwargs={"net_arch": list(settings["net_arch"])},
+               seed=seed, device="cpu", verbose=0, **kwargs)
+
+
+BUILDERS = {"sac": _sac}
+
+
+def _row(model, step, wall, returns, recent):
+    row = dict.fromkeys(CSV_COLUMNS, float("nan"))
+    row.update(step=step, wall_time=round(wall, 3), eval_return_mean=float(np.mean(returns)),
+               eval_return_std=float(np.std(returns)), updates=int(model._n_updates),
+               train_return_recent=float(np.mean(recent)) if recent else float("nan"))
+    log_beta = getattr(model, "log_ent_coef", None)
+    if log_beta is not None:
+        row.update(alpha=0.0, beta=float(np.exp(log_beta.detach().cpu().numpy()[0])))
+    return row
+
+
+def make_callback(out, eval_env, every, episodes):
+    """An SB3 callback that evaluates by teac-np's protocol and appends to progress.csv."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Evaluate(BaseCallback):
+        def _on_training_start(self):
+            self.start, self.recent = time.perf_counter(), deque(maxlen=10)
+
+        def _on_step(self):
+            for info in self.locals.get("infos", []):
+                if "episode" in info:  # SB3's Monitor: an episode ended
+                    self.recent.append(float(info["episode"]["r"]))
+            if self.num_timesteps % every == 0:
+                wall = time.perf_counter() - self.start
+                returns = deterministic_returns(SB3Policy(self.model), eval_env, episodes)
+                append_row(out / "progress.csv",
+                           _row(self.model, self.num_timesteps, wall, returns, self.recent))
+            return True
+
+    return Evaluate()
+
+
+def _write_config(out, args, settings):
+    import stable_baselines3
+    import torch
+
+    config = {"peer": "sb3", "algo": args.algo, "env": args.env, "total_steps": args.steps,
+              "seed": args.seed, "eval_every": args.eval_every,
+              "eval_episodes": args.eval_episodes, "threads": args.threads, **settings}
+    data = {"config": config, "teac_np_version": __version__,
+            "peer_versions": {"stable_baselines3": stable_baselines3.__version__,
+                              "torch": torch.__version__},
+            "code_commits": [c for c in [code_commit()] if c], "environments": [environment()]}
+    (out / "config.json").write_text(json.dumps(data, indent=2) + "\n")
+
+
+def train_peer(args, settings):
+    """One peer run into ``args.out``."""
+    import torch
+
+    torch.set_num_threads(args.threads)
+    out = Path(args.out)
+    if (out / "progress.csv").exists() or (out / "config.json").exists():
+        raise PeerError(f"--out {out} already holds a run (a peer run cannot resume; remove "
+                        "it to make the run again)")
+    env, eval_env = make_env(args.env), make_env(args.env)
+    eval_env.reset(seed=eval_seed(args.seed))
+    model = BUILDERS[args.algo](env, settings, args.seed)
+    out.mkdir(parents=True, exist_ok=True)
+    _write_config(out, args, settings)
+    model.learn(args.steps, callback=make_callback(out, eval_env, args.eval_every,
+                                                   args.eval_episodes))
+    return out
+
+
+def _positive(text):
+    value = int(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
+    return value
+
+
+def build_parser():
+    p = argparse.ArgumentParser(prog="python -m teac_np.bench.peer_train",
+                                description=__doc__.splitlines()[0])
+    p.add_argument("--algo", choices=sorted(ALGOS), required=True)
+    p.add_argument("--out", required=True, metavar="RUN_DIR")
+    p.add_argument("--env", default="Hopper-v5")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--steps", type=_positive, default=100_000)
+    p.add_argument("--eval-every", type=_positive, default=4_000)
+    p.add_argument("--eval-episodes", type=_positive, default=10)
+    p.add_argument("--threads", type=_positive, default=1, help="torch's intra-op threads")
+    p.add_argument("--learning-starts", type=int, default=None,
+                   help="override the algorithm's learning_starts (tests, smoke runs)")
+    p.add_argument("--net-arch", type=_positive, nargs="+", default=None, metavar="WIDTH",
+                   help="override the hidden widths (tests, smoke runs)")
+    return p
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
+    settings = dict(ALGOS[args.algo])
+    if args.learning_starts is not None:
+        if args.learning_starts < 0:
+            print("error: --learning-starts must be >= 0", file=sys.stderr)
+            return 2
+        settings["learning_starts"] = args.learning_starts
+    if args.net_arch is not None:
+        settings["net_arch"] = list(args.net_arch)
+    from teac_np.bench.peers import missing_modules
+
+    missing = missing_modules("sb3")
+    if missing:
+        print(f"error: the peer needs {', '.join(missing)}: pip install -e \".[bench]\"",
+              file=sys.stderr)
+        return 2
+    try:
+        out = train_peer(args, settings)
+    except (PeerError, EnvError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"peer run written to {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

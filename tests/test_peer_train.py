@@ -1,0 +1,72 @@
+"""The peer runner: SB3's SAC trained and evaluated by teac-np's protocol (bench extra)."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+pytest.importorskip("torch", reason="the bench extra is not installed (torch)")
+pytest.importorskip("stable_baselines3", reason="the bench extra is not installed (SB3)")
+
+from teac_np.bench import peer_train  # noqa: E402
+from teac_np.training.envs import make_env  # noqa: E402
+from teac_np.training.evaluate import deterministic_returns  # noqa: E402
+from teac_np.training.progress import CSV_COLUMNS  # noqa: E402
+
+SMALL = ["--steps", "600", "--eval-every", "200", "--eval-episodes", "2",
+         "--learning-starts", "200", "--net-arch", "16", "16"]
+
+
+def _rows(run):
+    with open(run / "progress.csv") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_sb3_sac_run_has_teac_np_columns_and_evaluations(tmp_path):
+    run = tmp_path / "sb3-sac" / "seed=3"
+    assert peer_train.main(["--algo", "sac", "--seed", "3", "--out", str(run), *SMALL]) == 0
+    rows = _rows(run)
+    assert list(rows[0]) == list(CSV_COLUMNS)
+    assert [int(r["step"]) for r in rows] == [200, 400, 600]
+    # SB3 trains once per step after step 200, and after the callback of its step
+    assert [int(r["updates"]) for r in rows] == [0, 199, 399]
+    betas = [float(r["beta"]) for r in rows]
+    assert betas[0] == 1.0 and betas[2] < betas[1] < 1.0  # the learned temperature moves
+    config = json.loads((run / "config.json").read_text())["config"]
+    assert (config["peer"], config["algo"], config["seed"]) == ("sb3", "sac", 3)
+
+
+def test_evaluation_env_is_seeded_as_teac_np_train_seeds_its_own(tmp_path):
+    """eval_seed is the seed Trainer gives its evaluation environment (the same episodes
+    follow from it), and an SB3 policy is evaluated deterministically, in [−1, 1]^A."""
+    import gymnasium as gym
+    from stable_baselines3 import SAC
+
+    from teac_np.training.config import make_config
+    from teac_np.training.loop import Trainer
+
+    trainer = Trainer(make_config("sac", hidden=(8,), seed=5), tmp_path / "ours")
+    ours = make_env("Hopper-v5")
+    ours.reset(seed=peer_train.eval_seed(5))
+    expect = deterministic_returns(trainer.agent, ours, 2)
+    again = deterministic_returns(trainer.agent, trainer.eval_env, 2)
+    assert again == expect  # eval_seed is the seed of teac-np's own evaluation env
+    model = SAC("MlpPolicy", gym.make("Hopper-v5"), policy_kwargs={"net_arch": [8]}, seed=0)
+    env_a, env_b = make_env("Hopper-v5"), make_env("Hopper-v5")
+    for env in (env_a, env_b):
+        env.reset(seed=peer_train.eval_seed(5))
+    policy = peer_train.SB3Policy(model)
+    assert deterministic_returns(policy, env_a, 2) == deterministic_returns(policy, env_b, 2)
+    assert np.all(np.abs(policy.act(env_a.reset()[0])) <= 1.0)
+
+
+def test_a_directory_holding_a_run_is_refused_in_one_line(tmp_path, capsys):
+    run = tmp_path / "r"
+    run.mkdir()
+    (run / "progress.csv").write_text("step\n")
+    assert peer_train.main(["--algo", "sac", "--out", str(run), *SMALL]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and f"--out {run} already holds a run" in err
