@@ -37,8 +37,9 @@ def min_double_q(q):
 def critic_target(r, done, q_targ, logp, logp_old, alpha, beta, gamma):
     """Eq. 41: y = r + γ (1 − d) (Q_tar − (α + β) log π_θ(a'|s') + α log π_θ̂(a'|s')).
 
-    a' ~ π_θ(·|s') and log π_θ̂ is evaluated at that same a' (REFERENCE.md, point 1). The
-    paper omits the (1 − d) mask; a terminal state has no future. All arrays (N,).
+    a' ~ π_θ(·|s') and log π_θ̂ is evaluated at that same a' (``derivations/published_code.md``,
+    section 1). The paper omits the (1 − d) mask; a terminal state has no future. All arrays
+    (N,).
     Returns ``(y, grads)`` with the partials of y (element-wise) w.r.t. each array input.
     """
     cont = gamma * (1.0 - done)

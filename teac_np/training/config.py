@@ -2,7 +2,8 @@
 
 Every field carries a one-line docstring (the string under it); the command line reads
 those strings as its help text, so the documentation lives in one place. Values come from
-Table 1 of the paper and, where marked, from the authors' published code (REFERENCE.md).
+Table 1 of the paper and, where marked, from the authors' published code
+(``derivations/hyperparameters.md``).
 """
 
 from __future__ import annotations
