@@ -17,10 +17,14 @@ Subpackages, each importing only those before it (``tests/test_layout.py``):
   ``training.progress`` (progress bar or lines, Ctrl-C, the progress.csv rows),
   ``training.provenance`` (the commit that made a run), ``training.sweep_spec`` (sweep
   specs), ``training.runner`` (one run's train process), ``training.sweep`` (``teac-np
-  sweep``, local backend) and ``training.sweep_ray``
-  (its Ray backend).
-* ``checks``: ``checks.gradcheck`` (finite differences), ``checks.suite`` and
-  ``checks.loss_checks`` (the registered checks), ``checks.report`` (the report).
+  sweep``, local backend), ``training.sweep_ray`` (its Ray backend) and
+  ``training.ppo_config`` (PPO's hyperparameters).
+* ``ppo``, PPO-clip on the same layers: ``ppo.losses`` (one function per equation),
+  ``ppo.normalize`` (running normalisers), ``ppo.agent``, ``ppo.rollout``, ``ppo.trainer``
+  (the loop), ``ppo.checkpoint``, ``ppo.evaluate`` and ``ppo.progress`` (its columns).
+* ``checks``: ``checks.gradcheck`` (finite differences), ``checks.suite``,
+  ``checks.loss_checks`` and ``checks.ppo_checks`` (the registered checks),
+  ``checks.report`` (the report).
 * ``bench``: ``bench.speed`` (``teac-np bench``), ``bench.floor`` (the fastest a step
   could be), ``bench.peers`` (SB3, SBX and the matmul ceiling), ``bench.concurrent`` (N
   loops at once).

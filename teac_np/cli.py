@@ -3,7 +3,10 @@ gradcheck.
 
 Every field of :class:`teac_np.training.config.TEACConfig` is a ``train`` flag, with the field's
 docstring as its help and its default shown; flags left out take the variant's preset or
-the documented default.
+the documented default. ``train --algo ppo`` trains PPO instead: its flags are the fields
+of :class:`teac_np.training.ppo_config.PPOConfig`, built the same way (``teac-np train --algo
+ppo --help`` lists them). ``--resume``, ``eval``, ``sweep``, ``plot`` and ``summarize`` read
+the algorithm from the run's files.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ import typing
 
 from teac_np import __version__
 from teac_np.training.config import VARIANTS, TEACConfig, field_docs, make_config
+from teac_np.training.ppo_config import PPO_VARIANTS, PPOConfig, algo_of, make_ppo_config
 from teac_np.training.progress import EXIT_STOPPED
 
 DESCRIPTION = ("Trust Entropy Actor-Critic (TEAC) in NumPy: train an agent, run sweeps of "
@@ -25,28 +29,46 @@ DESCRIPTION = ("Trust Entropy Actor-Critic (TEAC) in NumPy: train an agent, run 
 ALIASES = {"total_steps": ["--steps"]}
 
 
-def _default_text(name, presets):
-    """'(default: V)', V being the teac variant's value (a run without --variant), followed by
-    the variants whose preset sets another value."""
+# Per algorithm: its config class, its variants and the maker of a config from a variant.
+ALGOS = {"teac": (TEACConfig, VARIANTS, make_config),
+         "ppo": (PPOConfig, PPO_VARIANTS, make_ppo_config)}
+NOT_FLAGS = ("variant", "algo")  # --variant and --algo are the train command's own flags
+
+
+def _default_text(name, presets, base):
+    """'(default: V)', V being the ``base`` variant's value (a run without --variant),
+    followed by the variants whose preset sets another value."""
     values = {variant: getattr(config, name) for variant, config in presets.items()}
     others = {}
     for variant, value in values.items():
-        if value != values["teac"]:
+        if value != values[base]:
             others.setdefault(value, []).append(variant)
     rest = "".join(f"; {', '.join(names)}: {value}" for value, names in others.items())
-    return f"(default: {values['teac']}{rest})"
+    return f"(default: {values[base]}{rest})"
 
 
-def _add_config_flags(parser):
-    docs = field_docs(TEACConfig)
-    hints = typing.get_type_hints(TEACConfig)
-    presets = {variant: make_config(variant) for variant in VARIANTS}
-    for f in dataclasses.fields(TEACConfig):
-        if f.name == "variant":
+def _algo_in(argv):
+    """The value of ``--algo`` in a train command line (``teac`` when absent)."""
+    argv = list(argv or [])
+    for i, word in enumerate(argv):
+        if word == "--algo" and i + 1 < len(argv):
+            return argv[i + 1]
+        if word.startswith("--algo="):
+            return word.split("=", 1)[1]
+    return "teac"
+
+
+def _add_config_flags(parser, algo="teac"):
+    cls, variants, make = ALGOS.get(algo, ALGOS["teac"])
+    docs = field_docs(cls)
+    hints = typing.get_type_hints(cls)
+    presets = {variant: make(variant) for variant in variants}
+    for f in dataclasses.fields(cls):
+        if f.name in NOT_FLAGS:
             continue
         flag = "--" + f.name.replace("_", "-")
         names = [flag, *ALIASES.get(f.name, [])]
-        help_text = f"{docs.get(f.name, '')} {_default_text(f.name, presets)}"
+        help_text = f"{docs.get(f.name, '')} {_default_text(f.name, presets, variants[0])}"
         hint = hints[f.name]
         if hint is bool:
             parser.add_argument(*names, dest=f.name, action=argparse.BooleanOptionalAction,
@@ -60,8 +82,12 @@ def _add_config_flags(parser):
             parser.add_argument(*names, dest=f.name, type=kind, default=None, help=help_text)
 
 
-def build_parser():
+def build_parser(argv=None):
+    """The parser; ``argv`` (the command line to parse) only decides which algorithm's
+    config flags ``train`` takes (``--algo ppo``: PPO's)."""
     from teac_np.bench.speed import add_arguments, positive_int
+
+    algo = _algo_in(argv)
 
     parser = argparse.ArgumentParser(prog="teac-np", description=DESCRIPTION)
     parser.add_argument("--version", action="version", version=f"teac-np {__version__}")
@@ -70,14 +96,22 @@ def build_parser():
     train = sub.add_parser("train", help="train an agent (or --resume a run)")
     train.add_argument("--out", help="run directory (config.json, progress.csv, checkpoint.npz)")
     train.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR")
-    train.add_argument("--variant", choices=VARIANTS, default=None,
-                       help="teac (the default), paper (as written), sac (α ≡ 0), "
-                       "trust-region (β ≡ 0), published-code")
+    train.add_argument("--algo", choices=tuple(ALGOS), default="teac",
+                       help="teac (the default) or ppo (PPO-clip; teac-np train --algo ppo "
+                       "--help lists its flags)")
+    if algo == "ppo":
+        train.add_argument("--variant", choices=PPO_VARIANTS, default=None,
+                           help="ppo (the default: the 37 details' MuJoCo set) or ppo-sb3 "
+                           "(Stable-Baselines3's value loss and learning-rate timing)")
+    else:
+        train.add_argument("--variant", choices=VARIANTS, default=None,
+                           help="teac (the default), paper (as written), sac (α ≡ 0), "
+                           "trust-region (β ≡ 0), published-code")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
     train.add_argument("--progress", choices=("bar", "lines", "none"), default=None,
                        help="bar (default), lines (a 'progress step=…' line every 1,000 "
                        "steps, for scripts) or none")
-    _add_config_flags(train)
+    _add_config_flags(train, algo)
 
     ev = sub.add_parser("eval", help="evaluate a checkpoint with the deterministic policy")
     ev.add_argument("checkpoint")
@@ -128,16 +162,31 @@ def build_parser():
 
 
 def _config_from_args(args):
-    overrides = {f.name: getattr(args, f.name) for f in dataclasses.fields(TEACConfig)
-                 if f.name != "variant" and getattr(args, f.name, None) is not None}
-    return make_config(args.variant or "teac", **overrides)
+    algo = getattr(args, "algo", "teac")
+    cls, variants, make = ALGOS[algo]
+    overrides = {f.name: getattr(args, f.name) for f in dataclasses.fields(cls)
+                 if f.name not in NOT_FLAGS and getattr(args, f.name, None) is not None}
+    return make(args.variant or variants[0], **overrides)
+
+
+def _run_algo(run_dir):
+    """The algorithm recorded in a run directory's config.json (teac when unreadable: the
+    TEAC resume then reports what is wrong with the file)."""
+    import json
+    from pathlib import Path
+
+    try:
+        return algo_of(json.loads((Path(run_dir) / "config.json").read_text()).get("config"))
+    except (OSError, UnicodeDecodeError, ValueError, AttributeError):
+        return "teac"
 
 
 def cmd_train(args):
     from teac_np.training import loop as training
 
     if args.resume:
-        given = [f.name for f in dataclasses.fields(TEACConfig) if f.name not in ("variant",
+        cls = ALGOS[args.algo][0]
+        given = [f.name for f in dataclasses.fields(cls) if f.name not in (*NOT_FLAGS,
                  "total_steps", "env") and getattr(args, f.name, None) is not None]
         if given or args.variant:
             raise ValueError("--resume continues a run with its saved config; only --steps "
@@ -145,11 +194,20 @@ def cmd_train(args):
         if args.out:
             raise ValueError(f"--resume continues the run in its own directory "
                              f"({args.resume}); --out {args.out} cannot be given with it")
-        trainer = training.resume(args.resume, args.total_steps, args.env)
+        if _run_algo(args.resume) == "ppo":
+            from teac_np.ppo.trainer import resume
+
+            trainer = resume(args.resume, args.total_steps, args.env)
+        else:
+            trainer = training.resume(args.resume, args.total_steps, args.env)
     else:
         if not args.out:
             raise ValueError("train needs --out RUN_DIR (or --resume RUN_DIR)")
         config = _config_from_args(args)
+        if args.algo == "ppo":
+            from teac_np.ppo.trainer import train as train_ppo
+
+            return _report_run(train_ppo(config, args.out, progress=_progress(args)))
         return _report_run(training.train(config, args.out, progress=_progress(args)))
     return _report_run(trainer.run(progress=_progress(args)))
 
@@ -168,8 +226,11 @@ def _report_run(trainer):
 
 
 def cmd_eval(args):
+    from teac_np.training.checkpoint import read_meta
     from teac_np.training.evaluate import evaluate_checkpoint
 
+    if read_meta(args.checkpoint).get("algo") == "ppo":
+        from teac_np.ppo.evaluate import evaluate_checkpoint
     mean, std, returns, note = evaluate_checkpoint(args.checkpoint, args.episodes, args.seed,
                                                    args.video, args.env)
     print(f"return over {len(returns)} episodes: mean {mean:.1f}, std {std:.1f}")
@@ -240,7 +301,8 @@ def main(argv=None):
     from teac_np.training.loop import TrainingError
     from teac_np.training.runner import SweepError
 
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = build_parser(argv).parse_args(argv)
     handler = {"train": cmd_train, "eval": cmd_eval, "plot": cmd_plot, "bench": cmd_bench,
                "gradcheck": cmd_gradcheck, "sweep": cmd_sweep,
                "summarize": cmd_summarize, "binds": cmd_binds}[args.command]

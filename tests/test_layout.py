@@ -17,8 +17,9 @@ ALLOWED = {
     "core": set(),
     "theory": {"core"},
     "training": {"core"},
-    "checks": {"core", "training"},
-    "bench": {"core", "training"},
+    "ppo": {"core", "training"},
+    "checks": {"core", "training", "ppo"},
+    "bench": {"core", "training", "ppo"},
     "analysis": {"core", "training", "theory"},
 }
 

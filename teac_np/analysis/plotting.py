@@ -90,6 +90,15 @@ def _score_panel(ax, env_id, groups, numbers, colors, field):
     ax.grid(alpha=0.3)
 
 
+TEAC_PANELS = [("alpha", "α (KL dual)", "symlog"), ("beta", "β (entropy dual)", "symlog"),
+               ("kl_exact", "exact KL(π_θ‖π_θ̂) vs τ", "log"),
+               ("entropy", "entropy estimate vs η", "linear")]
+PPO_PANELS = [("clip_fraction", "fraction of samples clipped (|r − 1| > ε)", "linear"),
+              ("epoch_kl", "exact KL(π_before‖π_after) of one epoch", "log"),
+              ("explained_variance", "explained variance of V", "linear"),
+              ("entropy", "policy entropy", "linear")]
+
+
 def plot_runs(run_dirs, out, diagnostics_out=None, by=None):
     """Write the learning-curve figure to ``out`` and the diagnostics figure beside it;
     ``by`` names the fields that group the runs (:func:`teac_np.analysis.runs.group_runs`).
@@ -134,9 +143,8 @@ def plot_runs(run_dirs, out, diagnostics_out=None, by=None):
     plt.close(fig)
 
     fig, axes = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
-    panels = [("alpha", "α (KL dual)", "symlog"), ("beta", "β (entropy dual)", "symlog"),
-              ("kl_exact", "exact KL(π_θ‖π_θ̂) vs τ", "log"),
-              ("entropy", "entropy estimate vs η", "linear")]
+    ppo = all(run[2].get("algo") == "ppo" for runs in groups.values() for run in runs)
+    panels = PPO_PANELS if ppo else TEAC_PANELS
     curves = {variant: curve_label(variant, runs) for variant, runs in groups.items()}
     for ax, (column, title, scale) in zip(axes.flat, panels, strict=True):
         for variant, runs in groups.items():
@@ -150,15 +158,17 @@ def plot_runs(run_dirs, out, diagnostics_out=None, by=None):
                 tau = runs[0][2].get("tau")
                 if tau is not None:
                     ax.axhline(tau, ls="--", color=line.get_color(), lw=1)
-            if column == "entropy":
+            if column == "entropy" and not ppo:
                 _, eta = aligned(runs, "eta")
                 ax.plot(steps, np.nanmean(eta, axis=0), ls="--", color=line.get_color(), lw=1)
-        ax.set_title(title + (" (dashed: bound)" if column in ("kl_exact", "entropy") else ""))
+        bound = column in ("kl_exact", "entropy") and not ppo
+        ax.set_title(title + (" (dashed: bound)" if bound else ""))
         ax.grid(alpha=0.3)
     for ax in axes[1]:
         ax.set_xlabel("environment steps")
     axes[0, 0].legend()
-    fig.suptitle(f"{env}: TEAC diagnostics, averaged over the last block of updates "
+    fig.suptitle(f"{env}: PPO diagnostics of the last update before each evaluation" if ppo
+                 else f"{env}: TEAC diagnostics, averaged over the last block of updates "
                  "before each evaluation")
     fig.tight_layout()
     fig.savefig(diagnostics_out, dpi=120)

@@ -11,6 +11,7 @@ import numpy as np
 
 from teac_np.checks.gradcheck import check_grad, vjp_check
 from teac_np.checks.loss_checks import LOSS_CHECKS
+from teac_np.checks.ppo_checks import PPO_CHECKS
 from teac_np.core import distributions as dist
 from teac_np.core import layers, nn
 
@@ -193,7 +194,7 @@ FOUNDATION_CHECKS = [check_linear, check_activations, check_mlp, check_twin_q,
 
 def run_all(seed=0):
     """Every registered check, in order."""
-    checks = FOUNDATION_CHECKS + LOSS_CHECKS
+    checks = FOUNDATION_CHECKS + LOSS_CHECKS + PPO_CHECKS
     results = []
     for check in checks:
         results += check(np.random.default_rng(seed))

@@ -16,6 +16,7 @@ from teac_np.core.distributions import gaussian_kl
 from teac_np.core.optim import Adam
 from teac_np.ppo import losses as L
 from teac_np.ppo.normalize import ObsNormalizer
+from teac_np.training.checkpoint import check_range
 
 ROOT2 = float(np.sqrt(2.0))
 
@@ -161,13 +162,11 @@ class PPOAgent:
                 **self.obs_norm.rms.state("ppo.obs_rms")}
 
     def load_state(self, arrays, path="checkpoint"):
-        """Restore (shapes and finiteness already checked by the caller); range checks here."""
+        """Restore (shapes and finiteness checked by the caller); a value out of its range is
+        a CheckpointError naming the key."""
         for key in ("ppo.opt.t", "ppo.n_updates"):
-            if int(arrays[key]) < 0:
-                raise ValueError(f"{path}: {key} = {int(arrays[key])} is negative (a step "
-                                 "counter is >= 0)")
-        if np.any(np.asarray(arrays["ppo.opt.v"]) < 0):
-            raise ValueError(f"{path}: ppo.opt.v holds a negative second moment (Adam's v is >= 0)")
+            check_range(arrays[key], key, path, 0, why="a step counter")
+        check_range(arrays["ppo.opt.v"], "ppo.opt.v", path, 0, why="Adam's mean of squares")
         self.obs_norm.rms.load_state(arrays, "ppo.obs_rms", path)
         self.flat[...] = arrays["ppo.params"]
         self.opt.m[...] = arrays["ppo.opt.m"]

@@ -18,17 +18,16 @@ from pathlib import Path
 import numpy as np
 
 from teac_np import __version__
-from teac_np.ppo.config import LIMITS, ppo_from_dict
 from teac_np.ppo.progress import PPO_COLUMNS
 from teac_np.training import checkpoint, rundir
-from teac_np.training.checkpoint import CheckpointError, Upto
+from teac_np.training.checkpoint import CheckpointError, Upto, check_range
 from teac_np.training.envs import (
     env_state,
     restore_env_state,
     rng_state_json,
     set_rng_state_json,
-    trusted_env_id,
 )
+from teac_np.training.ppo_config import LIMITS, ppo_from_dict
 from teac_np.training.provenance import (
     code_commit,
     environment,
@@ -92,16 +91,17 @@ def expected_state(trainer):
 
 def check_counters(arrays, config, path):
     """The loop's counters in range and consistent with each other, one line naming the key."""
-    t, ep_len, episodes, rollouts = (int(v) for v in arrays["loop.counters"])
+    counters = arrays["loop.counters"]
+    t = int(check_range(counters[0], "loop.counters[0] (step)", path, 0, LIMITS["total_steps"]))
+    for i, name in ((1, "episode length"), (2, "episodes"), (3, "rollouts")):
+        check_range(counters[i], f"loop.counters[{i}] ({name})", path, 0, t,
+                    why="at most one per step")
+    rollouts, ep_len = int(counters[3]), int(counters[1])
     pos, n_updates = int(arrays["rollout.pos"]), int(arrays["ppo.n_updates"])
     per_rollout = config.n_epochs * config.n_minibatches
     checks = [
-        (0 <= t <= LIMITS["total_steps"], f"loop.counters step = {t} is outside [0, 1e12]"),
-        (0 <= ep_len <= t, f"loop.counters episode length = {ep_len} is outside [0, step {t}]"),
-        (0 <= episodes <= t, f"loop.counters episodes = {episodes} is outside [0, step {t}]"),
-        (0 <= rollouts and rollouts * config.n_steps + pos == t,
-         f"loop.counters rollouts = {rollouts} with rollout.pos = {pos} does not make step "
-         f"{t} (rollouts × n_steps + pos)"),
+        (rollouts * config.n_steps + pos == t, f"loop.counters rollouts = {rollouts} with "
+         f"rollout.pos = {pos} does not make step {t} (rollouts × n_steps + pos)"),
         (n_updates == rollouts * per_rollout, f"ppo.n_updates = {n_updates} is not rollouts × "
          f"n_epochs × n_minibatches = {rollouts * per_rollout}"),
         (int(arrays["ppo.opt.t"]) == n_updates, f"ppo.opt.t = {int(arrays['ppo.opt.t'])} is "
@@ -120,13 +120,10 @@ def load(trainer, arrays, path="checkpoint"):
     """Restore a trainer from a checkpoint's arrays, every one checked first."""
     expected = expected_state(trainer)
     checkpoint.check_against(arrays, expected, path, nan_at=NAN_BEFORE_FIRST_EVAL)
+    trainer.rollout.load_state(arrays, path)  # each raises a CheckpointError naming the key
+    trainer.agent.load_state(arrays, path)
+    trainer.rewards.load_state(arrays, "ppo.ret_rms", path)
     check_counters(arrays, trainer.config, path)
-    try:
-        trainer.rollout.load_state(arrays, path)
-        trainer.agent.load_state(arrays, path)
-        trainer.rewards.load_state(arrays, "ppo.ret_rms", path)
-    except ValueError as exc:
-        raise CheckpointError(str(exc)) from exc
     trainer.obs_n = arrays["loop.obs_n"].copy()
     trainer.t, trainer.ep_len, trainer.episodes, trainer.rollouts = (
         int(v) for v in arrays["loop.counters"])
@@ -182,32 +179,3 @@ def check_meta(meta, config, path):
             raise CheckpointError(f"{path} was written with {key}={recorded[key]!r}, but the "
                                   f"run's config.json has {key}={mine!r}; it belongs to "
                                   "another run")
-
-
-def resume(run_dir, total_steps=None, env=None):
-    """A PPOTrainer restored from ``run_dir/checkpoint.npz``, holding the run's lock."""
-    from teac_np.ppo.trainer import PPOTrainer
-
-    run_dir = Path(run_dir)
-    path = run_dir / "checkpoint.npz"
-    if not path.is_file():
-        raise CheckpointError(f"no checkpoint at {path}")
-    lock = rundir.RunLock(run_dir).acquire()
-    try:
-        meta = checkpoint.read_meta(path)
-        config = run_config(run_dir, total_steps)
-        trusted_env_id(config.env, env, f"{run_dir / 'config.json'}")
-        check_meta(meta, config, path)
-        trainer = PPOTrainer(config, run_dir)
-        for key, want in (("obs_dim", trainer.agent.obs_dim), ("act_dim", trainer.agent.act_dim)):
-            if meta.get(key) != want:
-                raise CheckpointError(f"{path} was written for {key}={meta.get(key)!r}, but "
-                                      f"{config.env} has {key}={want}")
-        arrays, _ = checkpoint.load(path, expected_state(trainer))
-        load(trainer, arrays, str(path))
-        trainer.last_info = rundir.last_info(meta, path)
-    except BaseException:
-        lock.release()
-        raise
-    trainer._lock = lock
-    return trainer

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from teac_np.training.checkpoint import check_range
+
 PRIOR_COUNT = 1e-4
 EPS = 1e-8
 
@@ -41,13 +43,11 @@ class RunningMeanStd:
                 f"{prefix}.count": np.array(self.count, np.float64)}
 
     def load_state(self, arrays, prefix, path="checkpoint"):
-        """Restore, refusing a count below 0 or a negative variance in one line each."""
-        count, var = float(arrays[f"{prefix}.count"]), np.asarray(arrays[f"{prefix}.var"])
-        if not count >= 0:
-            raise ValueError(f"{path}: {prefix}.count = {count} is negative (a count is >= 0)")
-        if np.any(var < 0):
-            raise ValueError(f"{path}: {prefix}.var holds {float(var.min())}, below 0 (a "
-                             "variance is >= 0)")
+        """Restore, refusing a count below 0 or a negative variance (one line naming the key)."""
+        count = float(check_range(arrays[f"{prefix}.count"], f"{prefix}.count", path, 0,
+                                  why="a count of samples"))
+        var = check_range(np.asarray(arrays[f"{prefix}.var"]), f"{prefix}.var", path, 0,
+                          why="a variance")
         self.mean = np.array(arrays[f"{prefix}.mean"], np.float64)
         self.var = np.array(var, np.float64)
         self.count = count

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from teac_np.ppo import losses as L
+from teac_np.training.checkpoint import CheckpointError, check_range
 
 FIELDS = ("obs", "act", "logp", "val", "rew", "terminated", "ended", "boot")
 
@@ -60,13 +61,14 @@ class Rollout:
 
     def load_state(self, arrays, path="checkpoint"):
         """Restore; the position must lie in [0, n_steps) (a full rollout is never saved)."""
-        pos = int(arrays["rollout.pos"])
-        if not 0 <= pos < self.n_steps:
-            raise ValueError(f"{path}: rollout.pos = {pos} is outside [0, {self.n_steps})")
+        pos = int(check_range(arrays["rollout.pos"], "rollout.pos", path, 0, self.n_steps,
+                              high_open=True, why="the next row of the rollout"))
         for name in ("terminated", "ended"):
-            flags = np.asarray(arrays[f"rollout.{name}"])
-            if not np.all((flags == 0) | (flags == 1)):
-                raise ValueError(f"{path}: rollout.{name} holds values other than 0 and 1")
+            check_range(arrays[f"rollout.{name}"], f"rollout.{name}", path, 0, 1,
+                        integral=True, why="a flag")
+        if np.any(arrays["rollout.terminated"] > arrays["rollout.ended"]):
+            raise CheckpointError(
+                f"{path}: rollout.terminated is set where rollout.ended is not")
         for name in FIELDS:
             getattr(self, name)[...] = arrays[f"rollout.{name}"]
         self.pos = pos

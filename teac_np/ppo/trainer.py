@@ -16,12 +16,14 @@ from pathlib import Path
 
 import numpy as np
 
+from teac_np.ppo import checkpoint
 from teac_np.ppo.agent import PPOAgent
 from teac_np.ppo.normalize import RewardScaler
 from teac_np.ppo.progress import UPDATE_KEYS, append_row
 from teac_np.ppo.rollout import Rollout
+from teac_np.training import checkpoint as C
 from teac_np.training import rundir
-from teac_np.training.envs import ActionScaler, make_env
+from teac_np.training.envs import ActionScaler, make_env, trusted_env_id
 from teac_np.training.evaluate import deterministic_returns
 from teac_np.training.loop import TrainingError
 from teac_np.training.progress import LINE_EVERY, ProgressLines, install_sigint, progress_bar
@@ -72,8 +74,6 @@ class PPOTrainer:
             return self._run(progress)
 
     def _run(self, progress):
-        from teac_np.ppo import checkpoint
-
         cfg = self.config
         self.out.mkdir(parents=True, exist_ok=True)
         checkpoint.write_config(self)
@@ -177,3 +177,30 @@ def train(config, out_dir, progress=True):
                                       "to continue it, or choose another --out")
         trainer._lock = lock
         return trainer.run(progress)
+
+
+def resume(run_dir, total_steps=None, env=None):
+    """A PPOTrainer restored from ``run_dir/checkpoint.npz``, holding the run's lock."""
+    run_dir = Path(run_dir)
+    path = run_dir / "checkpoint.npz"
+    if not path.is_file():
+        raise C.CheckpointError(f"no checkpoint at {path}")
+    lock = rundir.RunLock(run_dir).acquire()
+    try:
+        meta = C.read_meta(path)
+        config = checkpoint.run_config(run_dir, total_steps)
+        trusted_env_id(config.env, env, f"{run_dir / 'config.json'}")
+        checkpoint.check_meta(meta, config, path)
+        trainer = PPOTrainer(config, run_dir)
+        for key, want in (("obs_dim", trainer.agent.obs_dim), ("act_dim", trainer.agent.act_dim)):
+            if meta.get(key) != want:
+                raise C.CheckpointError(f"{path} was written for {key}={meta.get(key)!r}, but "
+                                      f"{config.env} has {key}={want}")
+        arrays, _ = C.load(path, checkpoint.expected_state(trainer))
+        checkpoint.load(trainer, arrays, str(path))
+        trainer.last_info = rundir.last_info(meta, path)
+    except BaseException:
+        lock.release()
+        raise
+    trainer._lock = lock
+    return trainer

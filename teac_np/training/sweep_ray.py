@@ -68,13 +68,13 @@ def run_task(name, config, run_dir):
     lacks when its driver was started with SIGINT ignored (``nohup``, ``cmd &`` in a
     script): the handler is put back first, or a cancelled run would go on to its end.
     """
-    from teac_np.training.config import from_dict
+    from teac_np.training.ppo_config import any_from_dict
     from teac_np.training.runner import execute
     from teac_np.training.sweep_spec import Run
 
     if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
         signal.signal(signal.SIGINT, signal.default_int_handler)
-    return execute(Run(name, {}, from_dict(config)), Path(run_dir))
+    return execute(Run(name, {}, any_from_dict(config)), Path(run_dir))
 
 
 def read_marker(path):

@@ -15,7 +15,8 @@
     [variants.sac]              # optional: values for the runs of one variant only, not in
     dual_param = "direct"       # their paths (a run whose variant's preset has since changed)
 
-Every run is ``make_config`` of the base, then its grid and zip values; a run's directory is
+Every run is ``make_config`` of the base, then its grid and zip values (``algo = "ppo"`` in
+[base] makes them PPO runs, of ``make_ppo_config`` and its fields); a run's directory is
 its swept values in spec order, ``seed`` last (``variant=teac/tau=0.01/seed=2``), or the
 zip group's ``label`` in place of the group's other values. Runs are ordered seed-major, so
 a sweep stopped half-way has the same seeds done for every setting.
@@ -34,6 +35,7 @@ from pathlib import Path
 
 from teac_np.training.config import VARIANTS, TEACConfig, make_config
 from teac_np.training.envs import EnvError, trusted_env_id
+from teac_np.training.ppo_config import config_class, make_ppo_config
 
 SECTIONS = ("base", "grid", "zip", "variants")
 _SAFE = re.compile(r"^[A-Za-z0-9._+-]+$")
@@ -52,9 +54,9 @@ class Run:
     config: TEACConfig
 
 
-def _field_types():
-    hints = typing.get_type_hints(TEACConfig)
-    return {f.name: hints[f.name] for f in dataclasses.fields(TEACConfig)}
+def _field_types(cls=TEACConfig):
+    hints = typing.get_type_hints(cls)
+    return {f.name: hints[f.name] for f in dataclasses.fields(cls)}
 
 
 def _check_value(where, name, value, kind):
@@ -109,8 +111,11 @@ def expand(spec, where="spec"):
     if unknown:
         raise SpecError(f"{where}: unknown section {sorted(unknown)[0]!r}; sections are "
                         f"{', '.join(SECTIONS)}")
-    types = _field_types()
     base = _table(spec.get("base", {}), f"{where} [base]")
+    try:
+        types = _field_types(config_class(base.get("algo", "teac")))
+    except ValueError as exc:
+        raise SpecError(f"{where} [base]: {exc}") from None
     for name, value in base.items():
         _known(where + " [base]", name, types)
         base[name] = _check_value(f"{where} [base]", name, value, types[name])
@@ -219,7 +224,8 @@ def _zip_axis(where, group, types):
 
 def _config(where, name, values):
     values = dict(values)
-    variant = values.pop("variant", "teac")
+    ppo = values.get("algo") == "ppo"
+    variant = values.pop("variant", "ppo" if ppo else "teac")
     for key, value in values.items():
         if isinstance(value, str) and not _SAFE.match(value) and key != "env":
             raise SpecError(f"{where}: run {name}: {key} {value!r} has characters a run "
@@ -232,7 +238,7 @@ def _config(where, name, values):
         except EnvError as exc:
             raise SpecError(str(exc)) from None
     try:
-        return make_config(variant, **values)
+        return (make_ppo_config if ppo else make_config)(variant, **values)
     except ValueError as exc:
         raise SpecError(f"{where}: run {name}: {exc}") from None
 

@@ -201,3 +201,24 @@ def validate(config):
         raise ValueError(f"hidden must be 1 to {MAX_LAYERS} widths in 1..{MAX_WIDTH}, got "
                          f"{config.hidden}")
     return config
+
+
+def algo_of(d):
+    """The algorithm of a config dict (config.json, a spec's values): "ppo" or "teac"."""
+    return "ppo" if isinstance(d, dict) and d.get("algo") == "ppo" else "teac"
+
+
+def config_class(algo):
+    """The config dataclass of an algorithm: PPOConfig for "ppo", TEACConfig for "teac"."""
+    from teac_np.training.config import TEACConfig
+
+    if algo not in ("teac", "ppo"):
+        raise ValueError(f"algo must be teac or ppo, got {algo!r}")
+    return PPOConfig if algo == "ppo" else TEACConfig
+
+
+def any_from_dict(d):
+    """A saved config of either algorithm (``algo`` picks which; none is TEAC)."""
+    from teac_np.training.config import from_dict
+
+    return ppo_from_dict(d) if algo_of(d) == "ppo" else from_dict(d)
