@@ -4,8 +4,8 @@ Both agents start from the same weights (SB3's, copied into teac-np's layout), g
 same minibatches (SB3's replay buffer is replaced by a queue of ours) and the same
 reparameterisation noise (``torch.distributions.Normal.rsample`` draws from a queue of our
 ξ), in float64. After each update the critics, their targets, the actor and the
-temperature are compared. What had to be matched, and why (see also the ``sac`` section
-of ``derivations/sb3_sac.md``):
+temperature are compared. What had to be matched, and why (the table of
+``derivations/sac_baseline.md`` has it all, with the measured differences):
 
 * SB3's critic loss carries a ½ (``critic_loss_half``); SB3's tanh correction is
   ``log(1 − a² + 1e-6)`` (``tanh_eps = 1e-6``). Both are options; the paper has neither.
