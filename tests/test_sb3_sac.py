@@ -96,3 +96,31 @@ def test_sb3_schedule_by_flags_matches_sb3_learn(tmp_path):
     assert our_updates == sb3_updates
     assert len(our_updates) == total - starts and our_updates[0] == starts + 1
     np.testing.assert_array_equal(np.diff(our_updates), 1)
+
+
+
+def test_time_limit_truncation_is_stored_as_sb3_stores_it(tmp_path):
+    """A time-limit cut bootstraps in both: the done flag SB3's buffer hands to its update,
+    dones · (1 − timeouts), is 0 at a truncation, as ours is; and both store the episode's
+    final observation as s', not the next episode's first."""
+    import gymnasium as gym
+    from stable_baselines3 import SAC
+
+    total, limit = 35, 10  # random actions only; cuts after steps 10, 20 and 30
+    cuts = np.arange(limit - 1, total - 1, limit)  # buffer rows of the cut transitions
+    model = SAC("MlpPolicy", gym.make("Hopper-v5", max_episode_steps=limit),
+                learning_starts=total + 1, buffer_size=total, seed=0, device="cpu")
+    model.learn(total)
+    buf = model.replay_buffer
+    sb3 = {"done": buf.dones[:total, 0] * (1 - buf.timeouts[:total, 0]),
+           "obs": buf.observations[:total, 0], "next_obs": buf.next_observations[:total, 0]}
+    assert np.array_equal(np.flatnonzero(buf.timeouts[:total, 0]), cuts), "SB3 saw the cuts"
+    cfg = make_config("sac", hidden=(8,), batch_size=16, total_steps=total, eval_every=10**6,
+                      buffer_size=total, max_episode_steps=limit)
+    b = Trainer(cfg, tmp_path / "run").run(progress=False).buffer
+    ours = {"done": b.done[:total], "obs": b.obs[:total], "next_obs": b.next_obs[:total]}
+    for name, stored in (("SB3", sb3), ("teac-np", ours)):
+        assert not stored["done"].any(), f"{name}: a transition was stored as terminal"
+        for i in cuts:  # s' of the cut is the last observation, then the env was reset
+            assert not np.array_equal(stored["next_obs"][i], stored["obs"][i + 1]), (name, i)
+            np.testing.assert_array_equal(stored["next_obs"][i - 1], stored["obs"][i])
