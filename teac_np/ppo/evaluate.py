@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from teac_np.ppo.agent import PPOAgent
+from teac_np.ppo.agent import PolicyError, PPOAgent
 from teac_np.training import checkpoint
 from teac_np.training.envs import make_env, trusted_env_id
 from teac_np.training.evaluate import (
@@ -55,7 +55,11 @@ def evaluate_checkpoint(path, episodes=10, seed=12345, video=None, env_id=None):
                                          f"dimensions {(agent.obs_dim, agent.act_dim)}, but "
                                          f"{config.env} has {dims}")
     frames = [] if video else None
-    returns = deterministic_returns(agent, env, episodes, seed, frames)
-    env.close()
+    try:
+        returns = deterministic_returns(agent, env, episodes, seed, frames)
+    except PolicyError as exc:
+        raise PolicyError(f"{path}: {exc}") from None
+    finally:
+        env.close()
     note = _write_video(video, frames) if video else None
     return float(np.mean(returns)), float(np.std(returns)), returns, note
