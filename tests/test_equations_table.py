@@ -17,7 +17,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 TABLE = ROOT / "derivations" / "EQUATIONS.md"
 PAGES = ["closed_form_policy.md", "bellman_backup.md", "actor_gradient.md",
-         "dual_function.md", "eta_rules.md", "published_code.md", "lemma2.md"]
+         "dual_function.md", "eta_rules.md", "published_code.md", "lemma2.md",
+         "ppo_clip.md", "ppo_value_loss.md", "gae.md", "running_normalisers.md"]
 REQUIRED = set(range(5, 18)) | set(range(38, 50))
 TICKED = re.compile(r"`([^`]+)`")
 
@@ -133,9 +134,11 @@ def test_every_test_path_cited_in_the_derivations_exists():
 
 def test_code_symbols_are_the_running_code_not_a_copy_in_the_checks():
     """A row cites the code that trains (the agent, the losses), never a replica of it under
-    ``teac_np.checks``; only the registry of checks (the Eq. 40-49 row) lives there."""
+    ``teac_np.checks``; only the registries of checks (the Eq. 40-49 and PPO Eq. 6-12 rows)
+    live there."""
     for row in table_rows():
         for symbol in symbols_in(row["Code symbol"]):
             if symbol.startswith("teac_np.checks."):
-                assert symbol == "teac_np.checks.loss_checks.LOSS_CHECKS", (row["Equation"],
-                                                                          symbol)
+                assert symbol in ("teac_np.checks.loss_checks.LOSS_CHECKS",
+                                  "teac_np.checks.ppo_checks.PPO_CHECKS"), (row["Equation"],
+                                                                            symbol)

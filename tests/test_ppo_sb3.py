@@ -19,12 +19,12 @@ from stable_baselines3.common import policies as sb3_policies  # noqa: E402
 from stable_baselines3.common.running_mean_std import RunningMeanStd  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize  # noqa: E402
 
-from teac_np.ppo.config import make_ppo_config  # noqa: E402
 from teac_np.ppo.losses import gaussian_log_prob  # noqa: E402
 from teac_np.ppo.normalize import ObsNormalizer, RewardScaler  # noqa: E402
 from teac_np.ppo.normalize import RunningMeanStd as OurRMS  # noqa: E402
 from teac_np.ppo.trainer import PPOTrainer  # noqa: E402
 from teac_np.training.envs import make_env  # noqa: E402
+from teac_np.training.ppo_config import make_ppo_config  # noqa: E402
 
 T, BATCH = 256, 64
 TOL = 1e-10
