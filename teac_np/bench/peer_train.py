@@ -1,6 +1,8 @@
 """Train a peer implementation (Stable-Baselines3) and evaluate it by teac-np's protocol.
 
     python -m teac_np.bench.peer_train --algo sac --seed 0 --out runs/sb3-sac/seed=0
+    python -m teac_np.bench.peer_train --algo ppo --steps 1000000 --eval-every 10000 \
+        --seed 0 --out runs/sb3-ppo/seed=0
 
 The run directory gets what a teac-np run has for the analysis commands: ``config.json``
 (the settings, the peer's versions, this machine) and ``progress.csv`` with teac-np's
@@ -38,7 +40,16 @@ SAC_SETTINGS = {"learning_rate": 1e-3, "buffer_size": 1_000_000, "learning_start
                 "batch_size": 100, "tau": 0.005, "gamma": 0.99, "train_freq": 1,
                 "gradient_steps": 1, "ent_coef": "auto", "target_entropy": "auto",
                 "net_arch": [256, 256]}
-ALGOS = {"sac": SAC_SETTINGS}
+# SB3's PPO at the 37 details' MuJoCo set, the settings of ``teac-np train --algo ppo``
+# (derivations/ppo_vs_sb3.md): VecNormalize for the observations and rewards, the learning
+# rate annealed linearly to 0 (SB3's schedule), its plain value loss (no value clip).
+PPO_SETTINGS = {"learning_rate": 3e-4, "lr_schedule": "linear", "n_steps": 2048,
+                "batch_size": 64, "n_epochs": 10, "gamma": 0.99, "gae_lambda": 0.95,
+                "clip_range": 0.2, "clip_range_vf": None, "ent_coef": 0.0, "vf_coef": 0.5,
+                "max_grad_norm": 0.5, "normalize_advantage": True, "net_arch": [64, 64],
+                "activation_fn": "tanh", "log_std_init": 0.0, "ortho_init": True,
+                "norm_obs": True, "norm_reward": True, "clip_obs": 10.0, "clip_reward": 10.0}
+ALGOS = {"sac": SAC_SETTINGS, "ppo": PPO_SETTINGS}
 
 
 class PeerError(ValueError):
@@ -56,8 +67,12 @@ class SB3Policy:
 
     def __init__(self, model):
         self.model = model
+        env = model.get_env()  # PPO's VecNormalize: observations normalised, stats frozen
+        self.normalize = getattr(env, "normalize_obs", None)
 
     def act(self, obs, deterministic=True):
+        if self.normalize is not None:
+            obs = self.normalize(np.asarray(obs))
         action, _ = self.model.predict(obs, deterministic=deterministic)
         return self.model.policy.scale_action(np.asarray(action, dtype=np.float64))
 
@@ -70,7 +85,31 @@ def _sac(env, settings, seed):
                seed=seed, device="cpu", verbose=0, **kwargs)
 
 
-BUILDERS = {"sac": _sac}
+def _ppo(env, settings, seed):
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    venv = VecNormalize(DummyVecEnv([lambda: Monitor(env)]), norm_obs=settings["norm_obs"],
+                        norm_reward=settings["norm_reward"], clip_obs=settings["clip_obs"],
+                        clip_reward=settings["clip_reward"], gamma=settings["gamma"])
+    lr = settings["learning_rate"]
+    schedule = (lambda progress: lr * progress) if settings["lr_schedule"] == "linear" else lr
+    policy = {"net_arch": {"pi": list(settings["net_arch"]), "vf": list(settings["net_arch"])},
+              "activation_fn": {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[
+                  settings["activation_fn"]],
+              "log_std_init": settings["log_std_init"], "ortho_init": settings["ortho_init"]}
+    kwargs = {k: settings[k] for k in ("n_steps", "batch_size", "n_epochs", "gamma",
+                                       "gae_lambda", "clip_range", "clip_range_vf", "ent_coef",
+                                       "vf_coef", "max_grad_norm", "normalize_advantage")}
+    model = PPO("MlpPolicy", venv, learning_rate=schedule, policy_kwargs=policy, seed=seed,
+                device="cpu", verbose=0, **kwargs)
+    venv.seed(seed)  # PPO's seed reaches the env at its first reset
+    return model
+
+
+BUILDERS = {"sac": _sac, "ppo": _ppo}
 
 
 def _row(model, step, wall, returns, recent):
@@ -170,6 +209,9 @@ def main(argv=None):
     if args.learning_starts is not None:
         if args.learning_starts < 0:
             print("error: --learning-starts must be >= 0", file=sys.stderr)
+            return 2
+        if "learning_starts" not in settings:
+            print(f"error: --learning-starts is not a setting of {args.algo}", file=sys.stderr)
             return 2
         settings["learning_starts"] = args.learning_starts
     if args.net_arch is not None:
