@@ -8,8 +8,8 @@ import re
 import pytest
 from helpers_sweep import cli, write_spec
 
-from teac_np.training.runner import config_flags
 from teac_np.training.config import TEACConfig
+from teac_np.training.runner import config_flags
 from teac_np.training.sweep_spec import SpecError, expand, load_spec
 
 DEFAULTS = {f.name: f.default for f in dataclasses.fields(TEACConfig)}
@@ -106,7 +106,9 @@ def test_every_committed_spec_expands_to_valid_runs():
     assert specs, "results/specs holds the experiments' specs"
     for spec in specs:
         runs = expand(load_spec(spec), str(spec))
-        assert all(r.config.total_steps == 100_000 for r in runs), spec
+        # the figures' budget; PPO's Hopper runs are 1M steps (PPO needs far more samples)
+        budget = {"ppo": 1_000_000}.get(getattr(runs[0].config, "algo", "teac"), 100_000)
+        assert all(r.config.total_steps == budget for r in runs), spec
 
 
 def test_every_committed_spec_still_makes_the_runs_its_committed_sweep_recorded():
