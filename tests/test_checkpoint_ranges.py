@@ -137,6 +137,10 @@ RESUME_CASES = [  # (edit, the words of the message); the run is at step 600, 45
      "loop.floats[0] (episode return) = 5.0"),
     (put("loop.floats", np.nan, 2), "loop.floats[2] (last evaluation) = nan at step 600"),
     (put("loop.recent", np.zeros(9)), "loop.recent holds 9 returns"),
+    (lambda arrays, meta: arrays.update({k: v[:599] for k, v in arrays.items()
+                                         if k.startswith("buffer.") and v.ndim}),
+     "buffer.obs holds 599 transitions at step 600"),
+    (put("buffer.ptr", 0), "buffer.ptr = 0 is out of range: must be 600"),
     (put("buffer.done", 0.5, 0), "buffer.done[0] = 0.5"),
     (put("buffer.act", 3.0, 4), "buffer.act[1, 1] = 3.0"),
     (put("env.elapsed_steps", 10**9), "env.elapsed_steps = 1000000000"),
@@ -151,7 +155,10 @@ RESUME_CASES = [  # (edit, the words of the message); the run is at step 600, 45
     (rng("env.rng", lambda s: s.update(uinteger=2**40)), "env.rng uinteger = 1099511627776"),
     (rng("rng.batch_rng", lambda s: s.pop("has_uint32")), "rng.batch_rng is not a generator"),
     (info(interval_updates=1e9), "last_info.interval_updates = 1000000000.0"),
+    (info(interval_updates=0.5), "last_info.interval_updates = 0.5"),
     (info(interval_kl_over_tau=0.5), "last_info.interval_kl_over_tau = 0.5"),
+    (info(interval_kl_over_tau=1.0), "last_info.interval_kl_over_tau = 1.0 is out of range: "
+                                     "must be 0 (a count of the updates counted"),
     (info(alpha=123.0), "last_info.alpha = 123.0"),
     (info(surprise=1.0), "last_info has unknown keys surprise"),
     (info(critic_loss=-1.0), "last_info.critic_loss = -1.0"),

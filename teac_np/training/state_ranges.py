@@ -30,7 +30,9 @@ The loop (``Trainer._state``), on resume:
   ``buffer.act`` in [−1, 1] when the policy is squashed (uniform or tanh actions).
 - ``env.elapsed_steps``: the episode length under a time limit, −1 without one.
 - ``rng.*``, ``env.rng``: a PCG64 state (:func:`check_generator`).
-- the metadata's ``last_info`` (:func:`check_last_info`).
+- the metadata's ``last_info`` (:func:`check_last_info`): known keys, finite; losses, KL
+  maxima ≥ 0; α, β equal to ``duals``; the counts whole, at most the updates since the last
+  evaluation.
 """
 
 from __future__ import annotations
@@ -183,12 +185,12 @@ def check_last_info(info, arrays, config, path):
         check_range(value, f"last_info.{key}", path, low)
     t = int(arrays["loop.counters"][0])
     since = scheduled_updates(config, t) - scheduled_updates(config, t - t % config.eval_every)
-    if "interval_updates" in info:
-        check_range(info["interval_updates"], "last_info.interval_updates", path, since,
-                    since, why=f"the updates since the last evaluation, at step {t}")
-    if "interval_kl_over_tau" in info:
-        check_range(info["interval_kl_over_tau"], "last_info.interval_kl_over_tau", path, 0,
-                    since, integral=True, why="a count of the updates since the evaluation")
+    # At most, not exactly: a run resumed from a file older than the counts counted from there.
+    counted = check_range(info.get("interval_updates", since), "last_info.interval_updates",
+                          path, 0, since, integral=True,
+                          why=f"a count of the updates since the last evaluation, at step {t}")
+    check_range(info.get("interval_kl_over_tau", 0), "last_info.interval_kl_over_tau", path, 0,
+                counted, integral=True, why="a count of the updates counted in interval_updates")
     for i, name in enumerate(("alpha", "beta")):
         if name in info:
             dual = float(arrays["duals"][i])
