@@ -136,3 +136,14 @@ def test_ppo_sweep_spec_runs_are_ppo_configs_whose_flags_rebuild_them():
         args = cli.build_parser(flags).parse_args(flags)
         assert cli._config_from_args(args) == run.config
     assert runs[1].config.value_clip == "none" and runs[0].config.value_clip == "max"
+
+
+def test_ppo_bench_line_measures_ours_and_prints_both(monkeypatch, capsys):
+    from teac_np.bench import ppo_speed
+
+    monkeypatch.setattr(ppo_speed, "N_STEPS", 128)
+    monkeypatch.setattr(ppo_speed, "sb3_in_subprocess", lambda rollouts, seed: 50.0)
+    ours, theirs = ppo_speed.print_ppo(1, 0)
+    out = capsys.readouterr().out
+    assert ours > 0 and theirs == 50.0
+    assert f"teac-np PPO: {ours:,.0f} env-steps/s" in out and "SB3 PPO:     50 env-steps/s" in out

@@ -22,6 +22,7 @@ from threadpoolctl import threadpool_info, threadpool_limits
 
 from teac_np.bench import floor as bench_floor
 from teac_np.bench import peers as bench_peers
+from teac_np.bench import ppo_speed as bench_ppo
 from teac_np.core.agent import TEACAgent
 from teac_np.training.config import make_config
 from teac_np.training.envs import ActionScaler
@@ -242,7 +243,11 @@ def print_memory(obs_dim, act_dim, config):
 
 
 def run_bench(args):
-    """Measure and print sections 1-6 (``--concurrent N`` is ``bench.concurrent.run``)."""
+    """Measure and print sections 1-6 and PPO's line (``--concurrent N`` is
+    ``bench.concurrent.run``; ``--ppo-only`` the PPO line alone)."""
+    if getattr(args, "ppo_only", False):
+        bench_ppo.print_ppo(args.ppo_rollouts, args.seed)
+        return 0
     config = make_config()
     threads = {"1": [1], "2": [2], "both": [1, 2]}[str(args.threads)]
     print_header(config, args.steps)
@@ -261,6 +266,8 @@ def run_bench(args):
         peers = []
         print("\n5. Peers: skipped (--no-peers)")
     bench_floor.print_floor(results, peers)
+    if args.ppo:
+        bench_ppo.print_ppo(args.ppo_rollouts, args.seed)
     print("\nload average at the end (1, 5, 15 min): "
           + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
     return 0
@@ -286,6 +293,12 @@ def add_arguments(parser):
     parser.add_argument("--peers", action=argparse.BooleanOptionalAction, default=True,
                         help="also time SB3 SAC and SBX SAC in subprocesses")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--ppo", action=argparse.BooleanOptionalAction, default=True,
+                        help="also time our PPO against SB3's PPO (Hopper-v5, 2,048-step "
+                        "rollouts and their updates)")
+    parser.add_argument("--ppo-only", action="store_true", help="time only the PPO line")
+    parser.add_argument("--ppo-rollouts", type=positive_int, default=2,
+                        help="timed PPO rollouts per side (default 2)")
     parser.add_argument("--concurrent", type=int, default=None, metavar="N",
                         help="instead: N teac-np loops at once, then N of each peer at once "
                         "(one thread each): aggregate and per-process env-steps/s")
