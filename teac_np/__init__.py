@@ -26,7 +26,8 @@ Subpackages, each importing only those before it (``tests/test_layout.py``):
   ``checks.loss_checks`` and ``checks.ppo_checks`` (the registered checks),
   ``checks.report`` (the report).
 * ``bench``: ``bench.speed`` (``teac-np bench``), ``bench.floor`` (the fastest a step
-  could be), ``bench.peers`` (SB3, SBX and the matmul ceiling), ``bench.concurrent`` (N
+  could be), ``bench.peers`` (SB3, SBX and the matmul ceiling), ``bench.ppo_speed`` (our PPO
+  against SB3's), ``bench.concurrent`` (N
   loops at once).
 * ``analysis``: ``analysis.runs`` (reading runs and sweeps), ``analysis.plotting``
   (figures), ``analysis.summarize`` (the results table), ``analysis.binds`` (does the
