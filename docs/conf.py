@@ -14,6 +14,7 @@ itself, so a browser with no network typesets every formula.
 
 from __future__ import annotations
 
+import os
 import re
 import sys
 from pathlib import Path
@@ -30,8 +31,9 @@ copyright = "teac-np authors"
 root_doc = "docs/index"
 
 extensions = ["myst_nb", "sphinx.ext.mathjax", "sphinx-mathjax-offline"]
-include_patterns = ["docs/*.md", "notebooks/[0-9][0-9]_*.py", "notebooks/README.md",
-                    "derivations/*.md", "results/README.md"]
+include_patterns = ["docs/*.md", "docs/_generated/code/**.md", "notebooks/[0-9][0-9]_*.py",
+                    "notebooks/README.md", "derivations/*.md", "results/README.md",
+                    "results/hopper/README.md"]
 exclude_patterns = [".venv", "build", "runs", "sweeps", "**/.ipynb_checkpoints"]
 source_suffix = {".md": "myst-nb", ".py": "myst-nb"}
 
@@ -39,7 +41,7 @@ myst_enable_extensions = ["dollarmath", "amsmath"]
 myst_heading_anchors = 3  # "#where-it-lives" links between pages resolve
 myst_dmath_double_inline = True
 nb_custom_formats = {".py": ["jupytext.reads", {"fmt": "py:percent"}]}
-nb_execution_mode = "force"
+nb_execution_mode = os.environ.get("TEAC_NP_SITE_EXECUTE", "force")  # "off": a quick look
 nb_execution_timeout = 1800
 nb_execution_raise_on_error = True
 nb_execution_show_tb = True
@@ -63,7 +65,49 @@ def _notebook_links(app, docname, source):
         source[0] = NOTEBOOK_LINK.sub(r"](\1\2.py)", source[0])
 
 
+# A link from a page to a source file (``../teac_np/core/losses.py``) opens that file's page
+# on the site, which shows it with line numbers; on the repository's web page it opens the file.
+CODE_DIRS = ("teac_np", "tests", "scripts")
+CODE_LINK = re.compile(r"\]\(([^)\s]+\.py)\)")
+
+
+def _code_links(app, docname, source):
+    here = (ROOT / docname).parent
+
+    def page(match):
+        target = (here / match[1]).resolve()
+        if not target.is_file() or target.relative_to(ROOT).parts[0] not in CODE_DIRS:
+            return match[0]
+        code_page = DOCS / "_generated" / "code" / target.relative_to(ROOT).with_suffix(".md")
+        return f"]({Path(os.path.relpath(code_page, here)).as_posix()})"
+
+    if not docname.startswith(("notebooks/0", "notebooks/1", "docs/_generated/")):
+        source[0] = CODE_LINK.sub(page, source[0])
+
+
+def _write_code_pages(directory):
+    """One page per source file of the package, the tests and the scripts, and an index."""
+    files = sorted(p.relative_to(ROOT) for d in CODE_DIRS for p in (ROOT / d).rglob("*.py"))
+    for rel in files:
+        text = (f"# `{rel.as_posix()}`\n\n```{{literalinclude}} /{rel.as_posix()}\n"
+                ":language: python\n:linenos:\n```\n")
+        path = directory / rel.with_suffix(".md")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if not path.exists() or path.read_text(encoding="utf-8") != text:
+            path.write_text(text, encoding="utf-8")
+    index = ["# Source code", "", "Every file of the package, the tests and the scripts.", "",
+             "```{toctree}", ":maxdepth: 1", "", *[rel.with_suffix("").as_posix() for rel in files],
+             "```", ""]
+    (directory / "index.md").write_text("\n".join(index), encoding="utf-8")
+
+
+def _generate(app):
+    cli_reference.write(DOCS / "_generated")
+    _write_code_pages(DOCS / "_generated" / "code")
+
+
 def setup(app):
-    app.connect("builder-inited", lambda app: cli_reference.write(DOCS / "_generated"))
+    app.connect("builder-inited", _generate)
     app.connect("source-read", _notebook_links)
+    app.connect("source-read", _code_links)
     return {"parallel_read_safe": True}
