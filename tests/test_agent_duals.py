@@ -174,3 +174,17 @@ def test_eq7_agent_logs_the_trust_entropy_value():
         expected = (info["q_mean"] + info["beta"] * info["entropy"]
                     - info["alpha"] * info["kl_estimate"])
         assert info["v_mean"] == pytest.approx(expected, rel=1e-9, abs=1e-9), variant
+
+
+def test_eq49_beta_param_log_steps_beta_as_log_and_alpha_as_dual_param_says():
+    """beta_param = "log" with dual_param = "direct": β moves as with both duals in log form
+    and α as with both direct (the first update uses the initial duals either way)."""
+    def duals(**params):
+        agent = make_agent(dual_optimizer="adam", **params)
+        agent.update(make_batch(), xi=noise())
+        return agent.alpha, agent.beta
+
+    mixed = duals(dual_param="direct", beta_param="log")
+    both_log, both_direct = duals(dual_param="log"), duals(dual_param="direct")
+    assert mixed[1] == both_log[1] and mixed[1] != both_direct[1]
+    assert mixed[0] == both_direct[0] and mixed[0] != both_log[0]

@@ -256,7 +256,7 @@ class TEACAgent:
 
     def _dual_update(self, name, value, grad, lr):
         """Eq. 49 with the configured parameterisation and optimiser."""
-        param = self.config.dual_param
+        param = self.config.resolved_beta_param() if name == "beta" else self.config.dual_param
         if name not in self._dual_opts:
             return losses.dual_step(value, grad, lr, param)
         opt = self._dual_opts[name]

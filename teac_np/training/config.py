@@ -69,6 +69,8 @@ class TEACConfig:
     """Learn β by Eq. 48 and 49; false keeps it fixed at beta_init."""
     dual_param: str = "direct"
     """direct: step α, β and project onto [0, ∞) (Eq. 49); log: step log α, log β (published code)."""
+    beta_param: str | None = None
+    """How β alone is parameterised, direct or log; None: as dual_param (α keeps dual_param: TEAC with SAC's log β)."""
     dual_optimizer: str = "sgd"
     """sgd: the plain gradient step of Eq. 49 (the paper's); adam: Adam on the duals (the teac and sac presets)."""
     lr_alpha: float = 1e-4
@@ -135,6 +137,10 @@ class TEACConfig:
     def resolved_eta(self, act_dim):
         """η for the constant rule: the given value, or −dim(A)."""
         return -float(act_dim) if self.eta is None else float(self.eta)
+
+    def resolved_beta_param(self):
+        """β's parameterisation: beta_param, or dual_param when that is None."""
+        return self.dual_param if self.beta_param is None else self.beta_param
 
     def to_dict(self):
         d = dataclasses.asdict(self)
@@ -262,11 +268,13 @@ def validate(config):
         value = getattr(config, name)
         if not (math.isfinite(value) and value >= 0):
             raise ValueError(f"{name} must be finite and >= 0 (a Lagrange multiplier), got {value}")
-    if config.dual_param == "log":
-        for name, learn in (("alpha_init", config.learn_alpha), ("beta_init", config.learn_beta)):
-            if learn and getattr(config, name) <= 0:
-                raise ValueError(f"{name} must be > 0 when learned as a logarithm")
+    params = {"alpha_init": (config.dual_param, config.learn_alpha),
+              "beta_init": (config.resolved_beta_param(), config.learn_beta)}
+    for name, (param, learn) in params.items():
+        if param == "log" and learn and getattr(config, name) <= 0:
+            raise ValueError(f"{name} must be > 0 when learned as a logarithm")
     choices = {"eta_rule": ETA_RULES, "dual_param": ("direct", "log"),
+               "beta_param": (None, "direct", "log"),
                "dual_optimizer": ("sgd", "adam"), "dtype": ("float32", "float64"),
                "old_logp_source": ("same-action", "independent-sample"),
                "target_kl": ("sample", "exact")}
