@@ -35,6 +35,8 @@ EXPECTED_FIGURES = {
     "07_paper_vs_published_code": ["07_old_logp_estimators.png", "07_actor_gradients.png",
                                    "07_dual_schemes.png", "07_short_run.png"],
     "08_why_the_paper_diverges": ["08_cascade.png", "08_dual_step.png"],
+    "09_two_trust_regions": ["09_ratio_distribution.png", "09_epoch_kl_vs_tau.png",
+                             "09_far_sample.png"],
 }
 RESULTS_FIGURES = ["06_results_curve.png", "06_results_diagnostics.png"]
 SKIP_MESSAGE = "No committed results under"
