@@ -12,6 +12,7 @@ Subpackages, each importing only those before it (``tests/test_layout.py``):
   ``training.envs`` (Gymnasium environments, action scaling, exact resume),
   ``training.loop`` (the training loop), ``training.evaluate`` (deterministic episodes,
   videos), ``training.checkpoint`` (pickle-free checkpoints and their formats),
+  ``training.checkpoint_checks`` (shapes, dtypes and ranges of the arrays read),
   ``training.rundir`` (a run directory's lock and integrity checks),
   ``training.state_ranges`` (the valid range of every value a checkpoint carries),
   ``training.progress`` (progress bar or lines, Ctrl-C, the progress.csv rows),

@@ -21,6 +21,9 @@ resumable, so a safe ``.npz`` reader is needed whatever the format; once it exis
 second format adds a second parser, a compiled dependency and a migration, and removes no
 risk. The reader below keeps one format, with the uncompressed-member rule making the
 file's size an upper bound on what loading it can allocate.
+
+What the arrays read must then be (shapes, dtypes, finite values, each value in its range) is
+checked by ``checkpoint_checks``, whose names this module re-exports.
 """
 
 from __future__ import annotations
@@ -33,6 +36,10 @@ from pathlib import Path
 import numpy as np
 from numpy.lib import format as npy
 
+from teac_np.training.checkpoint_checks import CheckpointError, shape_fits, spec_shape
+from teac_np.training.checkpoint_checks import Upto as Upto
+from teac_np.training.checkpoint_checks import check_against as check_against
+from teac_np.training.checkpoint_checks import check_range as check_range
 from teac_np.training.config import from_dict
 
 FORMAT = "teac-np-checkpoint-2"
@@ -42,32 +49,6 @@ FORMAT_1 = "teac-np-checkpoint-1"
 MAX_MEMBERS = 256
 MAX_META_CHARS = 1_000_000  # the metadata JSON (config, diagnostics)
 MAX_TEXT_CHARS = 100_000  # any other text member (a generator state's JSON)
-
-
-class CheckpointError(ValueError):
-    """A checkpoint that cannot be used: corrupt, hostile, incomplete or for another run."""
-
-
-class Upto:
-    """A dimension of an expected shape that may have any length from 0 to ``n``."""
-
-    def __init__(self, n):
-        self.n = int(n)
-
-    def __repr__(self):
-        return f"<={self.n}"
-
-
-def _fits(shape, expected):
-    if len(shape) != len(expected):
-        return False
-    return all((0 <= g <= e.n) if isinstance(e, Upto) else (e is None or g == e)
-               for g, e in zip(shape, expected, strict=True))
-
-
-def _spec_shape(ref):
-    """An expected shape from a reference array, a shape tuple or ``(None, *rest)``."""
-    return ref if isinstance(ref, tuple) else np.shape(ref)
 
 
 def config_from_meta(meta, path="checkpoint", **overrides):
@@ -183,7 +164,7 @@ def _read_member(zf, member, path, key, expected=None, max_chars=MAX_TEXT_CHARS)
     info, shape, fortran, dtype, offset = member
     with zf.open(info) as fh:
         fh.read(offset)
-        if expected is not None and not _fits(shape, expected):
+        if expected is not None and not shape_fits(shape, expected):
             raise CheckpointError(f"{path}: {key} has shape {shape}, expected "
                                   f"{tuple('N' if s is None else s for s in expected)} "
                                   "(another environment's dimensions or network sizes?)")
@@ -274,90 +255,6 @@ def load(path, zf, expected=None, skip=()):
                                   "nothing was loaded")
     arrays = {}
     for key in names:
-        shape = None if expected is None else _spec_shape(expected[key])
+        shape = None if expected is None else spec_shape(expected[key])
         arrays[key] = _read_member(zf, members[key], path, key, shape)
     return arrays, meta
-
-
-def _rule(low, high, low_open, high_open, integral):
-    """The words of a range: ``>= 0``, ``in (0, 1]``, ``5``, ``a whole number >= 0``."""
-    lo, hi = "(" if low_open else "[", ")" if high_open else "]"
-    whole = "a whole number " if integral else ""
-    if low is not None and low == high and not (low_open or high_open):
-        return f"{low}"
-    if low is not None and high is not None:
-        return f"{whole}in {lo}{low}, {high}{hi}"
-    if low is not None:
-        return f"{whole}{'>' if low_open else '>='} {low}"
-    if high is not None:
-        return f"{whole}{'<' if high_open else '<='} {high}"
-    return f"{whole}finite".strip()
-
-
-def check_range(value, key, path="checkpoint", low=None, high=None, *, low_open=False,
-                high_open=False, integral=False, why=None):
-    """Refuse a value read from a checkpoint that lies outside its valid range.
-
-    ``value`` is a number (a Python int of any size) or an array (every element is
-    checked); ``low`` and ``high`` are the bounds, ``None`` for none, closed unless
-    ``low_open`` / ``high_open``; with ``integral`` every element must also be a whole
-    number (a count kept as a float); ``low == high`` asks for that value exactly. NaN and
-    inf are outside every range.
-    ``why``, if given, says where the bound comes from ("Adam steps once per update").
-
-    Raises :class:`CheckpointError` with one line naming the file, the key (and the first
-    offending element of an array), the value and the rule, e.g. ``run/checkpoint.npz:
-    actor_opt.t = -1 is out of range: must be >= 0 (Adam's step count)``. Returns
-    ``value``, so a read can be wrapped: ``t = int(check_range(arrays["t"], "t", path, 0))``.
-    """
-    arr = np.asarray(value)  # a Python int beyond int64 (a 128-bit state) stays exact
-    flat = arr.reshape(-1).astype(np.float64) if arr.dtype.kind == "b" else arr.reshape(-1)
-    with np.errstate(invalid="ignore"):
-        bad = np.zeros(flat.shape, bool) if arr.dtype == object else ~np.isfinite(flat)
-        if low is not None:
-            bad |= (flat <= low) if low_open else (flat < low)
-        if high is not None:
-            bad |= (flat >= high) if high_open else (flat > high)
-        if integral:
-            bad |= np.mod(flat, 1) != 0
-    if bad.any():
-        where = int(np.argmax(bad))
-        index = ", ".join(str(int(i)) for i in np.unravel_index(where, arr.shape))
-        name = key if arr.ndim == 0 else f"{key}[{index}]"
-        rule, bad_value = _rule(low, high, low_open, high_open, integral), flat[where]
-        bad_value = bad_value.item() if isinstance(bad_value, np.generic) else bad_value
-        raise CheckpointError(f"{path}: {name} = {bad_value!r} is out of range: must be "
-                              f"{rule}" + (f" ({why})" if why else ""))
-    return value
-
-
-def check_against(arrays, expected, path="checkpoint", nan_at=None):
-    """Check that every expected key is present with the expected shape and a numeric dtype,
-    and that its floats are finite.
-
-    ``expected`` maps key -> reference array (the live object's state). Arrays whose first
-    axis may differ (the replay buffer's filled part) are given as ``(None, *rest)`` or
-    ``(Upto(n), *rest)`` tuples. ``nan_at`` maps a key to the flat indices where its owner
-    uses NaN as a value ("none yet"); NaN passes there, and inf still does not.
-    """
-    nan_at = nan_at or {}
-    missing = [k for k in expected if k not in arrays]
-    if missing:
-        raise CheckpointError(f"{path} is missing {', '.join(sorted(missing))}")
-    for key, ref in expected.items():
-        got, shape = arrays[key], _spec_shape(ref)
-        if not _fits(got.shape, shape):
-            raise CheckpointError(f"{path}: {key} has shape {got.shape}, expected "
-                                  f"{tuple('N' if s is None else s for s in shape)} (another "
-                                  "environment's dimensions or network sizes?)")
-        if got.dtype.kind not in "fiub" and not (got.dtype.kind == "U" and got.ndim == 0):
-            raise CheckpointError(f"{path}: {key} has unsupported dtype {got.dtype}")
-        if not isinstance(ref, tuple) and got.dtype.kind != np.asarray(ref).dtype.kind:
-            raise CheckpointError(f"{path}: {key} has dtype {got.dtype}, expected "
-                                  f"{np.asarray(ref).dtype}")
-        if got.dtype.kind == "f":
-            bad = ~np.isfinite(got).reshape(-1)
-            allowed = np.asarray(nan_at.get(key, ()), dtype=np.intp)
-            bad[allowed] &= ~np.isnan(got.reshape(-1)[allowed])
-            if bad.any():
-                raise CheckpointError(f"{path}: {key} contains NaN or inf")

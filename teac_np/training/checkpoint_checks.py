@@ -1,0 +1,121 @@
+"""What the arrays of a checkpoint must be once read: shapes, dtypes, finite values, ranges.
+
+``checkpoint`` reads a file without trusting it and re-exports these names; the loaders then
+hold each array to the live object's (:func:`check_against`) and each counter and value to
+its valid range (:func:`check_range`; the rules of a TEAC run are in ``state_ranges``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be used: corrupt, hostile, incomplete or for another run."""
+
+
+class Upto:
+    """A dimension of an expected shape that may have any length from 0 to ``n``."""
+
+    def __init__(self, n):
+        self.n = int(n)
+
+    def __repr__(self):
+        return f"<={self.n}"
+
+
+def shape_fits(shape, expected):
+    """Whether a shape matches an expected one (``None``: any length; ``Upto(n)``: 0 to n)."""
+    if len(shape) != len(expected):
+        return False
+    return all((0 <= g <= e.n) if isinstance(e, Upto) else (e is None or g == e)
+               for g, e in zip(shape, expected, strict=True))
+
+
+def spec_shape(ref):
+    """An expected shape from a reference array, a shape tuple or ``(None, *rest)``."""
+    return ref if isinstance(ref, tuple) else np.shape(ref)
+
+
+def _rule(low, high, low_open, high_open, integral):
+    """The words of a range: ``>= 0``, ``in (0, 1]``, ``5``, ``a whole number >= 0``."""
+    lo, hi = "(" if low_open else "[", ")" if high_open else "]"
+    whole = "a whole number " if integral else ""
+    if low is not None and low == high and not (low_open or high_open):
+        return f"{low}"
+    if low is not None and high is not None:
+        return f"{whole}in {lo}{low}, {high}{hi}"
+    if low is not None:
+        return f"{whole}{'>' if low_open else '>='} {low}"
+    if high is not None:
+        return f"{whole}{'<' if high_open else '<='} {high}"
+    return f"{whole}finite".strip()
+
+
+def check_range(value, key, path="checkpoint", low=None, high=None, *, low_open=False,
+                high_open=False, integral=False, why=None):
+    """Refuse a value read from a checkpoint that lies outside its valid range.
+
+    ``value`` is a number (a Python int of any size) or an array (every element is
+    checked); ``low`` and ``high`` are the bounds, ``None`` for none, closed unless
+    ``low_open`` / ``high_open``; with ``integral`` every element must also be a whole
+    number (a count kept as a float); ``low == high`` asks for that value exactly. NaN and
+    inf are outside every range.
+    ``why``, if given, says where the bound comes from ("Adam steps once per update").
+
+    Raises :class:`CheckpointError` with one line naming the file, the key (and the first
+    offending element of an array), the value and the rule, e.g. ``run/checkpoint.npz:
+    actor_opt.t = -1 is out of range: must be >= 0 (Adam's step count)``. Returns
+    ``value``, so a read can be wrapped: ``t = int(check_range(arrays["t"], "t", path, 0))``.
+    """
+    arr = np.asarray(value)  # a Python int beyond int64 (a 128-bit state) stays exact
+    flat = arr.reshape(-1).astype(np.float64) if arr.dtype.kind == "b" else arr.reshape(-1)
+    with np.errstate(invalid="ignore"):
+        bad = np.zeros(flat.shape, bool) if arr.dtype == object else ~np.isfinite(flat)
+        if low is not None:
+            bad |= (flat <= low) if low_open else (flat < low)
+        if high is not None:
+            bad |= (flat >= high) if high_open else (flat > high)
+        if integral:
+            bad |= np.mod(flat, 1) != 0
+    if bad.any():
+        where = int(np.argmax(bad))
+        index = ", ".join(str(int(i)) for i in np.unravel_index(where, arr.shape))
+        name = key if arr.ndim == 0 else f"{key}[{index}]"
+        rule, bad_value = _rule(low, high, low_open, high_open, integral), flat[where]
+        bad_value = bad_value.item() if isinstance(bad_value, np.generic) else bad_value
+        raise CheckpointError(f"{path}: {name} = {bad_value!r} is out of range: must be "
+                              f"{rule}" + (f" ({why})" if why else ""))
+    return value
+
+
+def check_against(arrays, expected, path="checkpoint", nan_at=None):
+    """Check that every expected key is present with the expected shape and a numeric dtype,
+    and that its floats are finite.
+
+    ``expected`` maps key -> reference array (the live object's state). Arrays whose first
+    axis may differ (the replay buffer's filled part) are given as ``(None, *rest)`` or
+    ``(Upto(n), *rest)`` tuples. ``nan_at`` maps a key to the flat indices where its owner
+    uses NaN as a value ("none yet"); NaN passes there, and inf still does not.
+    """
+    nan_at = nan_at or {}
+    missing = [k for k in expected if k not in arrays]
+    if missing:
+        raise CheckpointError(f"{path} is missing {', '.join(sorted(missing))}")
+    for key, ref in expected.items():
+        got, shape = arrays[key], spec_shape(ref)
+        if not shape_fits(got.shape, shape):
+            raise CheckpointError(f"{path}: {key} has shape {got.shape}, expected "
+                                  f"{tuple('N' if s is None else s for s in shape)} (another "
+                                  "environment's dimensions or network sizes?)")
+        if got.dtype.kind not in "fiub" and not (got.dtype.kind == "U" and got.ndim == 0):
+            raise CheckpointError(f"{path}: {key} has unsupported dtype {got.dtype}")
+        if not isinstance(ref, tuple) and got.dtype.kind != np.asarray(ref).dtype.kind:
+            raise CheckpointError(f"{path}: {key} has dtype {got.dtype}, expected "
+                                  f"{np.asarray(ref).dtype}")
+        if got.dtype.kind == "f":
+            bad = ~np.isfinite(got).reshape(-1)
+            allowed = np.asarray(nan_at.get(key, ()), dtype=np.intp)
+            bad[allowed] &= ~np.isnan(got.reshape(-1)[allowed])
+            if bad.any():
+                raise CheckpointError(f"{path}: {key} contains NaN or inf")
