@@ -103,7 +103,8 @@ def check_run(arrays, config, env, path):
     limit = getattr(getattr(env, "spec", None), "max_episode_steps", None)
     check_range(ep_len, "loop.counters[1] (episode length)", path, 0,
                 t if limit is None else min(t, limit - 1),
-                why="at most the step, and below the episode limit " + str(limit))
+                why="at most the step" + ("" if limit is None else
+                                          f", and below the episode limit {limit}"))
     check_range(episodes, "loop.counters[2] (episodes)", path, 0, t - ep_len,
                 why="each finished episode took at least one step")
     check_agent(arrays, config, path, t)
