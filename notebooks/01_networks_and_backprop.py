@@ -45,9 +45,12 @@ setup_printing()
 # %% [markdown]
 # ## The affine layer, forward
 #
-# `linear_forward` returns the output and a *cache* `(x, W, b)`; the backward pass needs
-# nothing else. The cache is returned, never stored on the layer: in one TEAC update the
-# same critic runs on replay actions and on policy actions.
+# `linear_forward` returns the output and a *cache* `(x, W, b, wb)`; the backward pass
+# needs nothing else. `wb` is the stacked `[W; b]` block when the layer computes
+# `[x, 1] @ wb` in one product (the networks do; `derivations/performance.md`), and `None`
+# when, as here, it is called with `W` and `b` alone. The cache is returned, never stored
+# on the layer: in one TEAC update the same critic runs on replay actions and on policy
+# actions.
 
 # %%
 rng = np.random.default_rng(0)

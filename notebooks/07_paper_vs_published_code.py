@@ -12,9 +12,9 @@
 # # 7. The paper against its published code
 #
 # The authors' code (a trimmed copy of Spinning Up's PyTorch SAC) departs from the paper in
-# ways that change the mathematics (REFERENCE.md, "Where the published code departs";
-# `derivations/published_code.md`). teac-np's `paper` variant follows the paper exactly;
-# each departure is a config field, and `make_config("published-code")` sets them all:
+# ways that change the mathematics (`derivations/published_code.md` lists all five).
+# teac-np's `paper` variant follows the paper exactly; each departure is a config field, and
+# `make_config("published-code")` sets them all:
 #
 # * `old_logp_source`: `same-action`, log π_θ̂ at the action ã ~ π_θ (Eq. 41, 45, 47), or
 #   `independent-sample`, at a fresh sample â ~ π_θ̂ (published code);

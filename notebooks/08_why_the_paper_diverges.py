@@ -24,9 +24,10 @@
 #    sampling noise of Eq. 41 is not what starts it;
 # 3. why the KL of two Gaussians explodes when the old policy's σ is small;
 # 4. how Eq. 49's plain step turns one such batch into a jump of α, and why Adam does not;
-# 5. that stage 1's default (Adam on the duals) meets the same collapse, that Adam's bounded
-#    step comes from α standing still for tens of thousands of updates after it, and that a
-#    floor on the log-std (today's default) stops the collapse at its source.
+# 5. that `teac-dual-adam` (Adam on the duals, log-std ≥ −20) meets the same collapse, that
+#    Adam's bounded step comes from α standing still for tens of thousands of updates after
+#    it, and that a floor on the log-std (`teac-floor`, the `teac` preset) stops the
+#    collapse at its source.
 #
 # `derivations/divergence.md` has the same story with all the numbers.
 
@@ -157,9 +158,9 @@ ax.legend()
 savefig(fig, "08_dual_step.png")
 
 # %% [markdown]
-# ## 5. Stage 1's default meets the same spike: Adam goes deaf
+# ## 5. `teac-dual-adam` meets the same spike: Adam goes deaf
 #
-# Stage 1's default (the paper's equations with Adam on the duals, log-std ≥ −20) finishes
+# `teac-dual-adam` (the paper's equations with Adam on the duals, log-std ≥ −20) finishes
 # every run. But in stage 2 its seed 0 on Hopper reached a batch exact KL of 1.7e10 near
 # step 70,000. `results/stage2/` holds a replay of that run, of `sac` seed 0 and of the same
 # TEAC with the log-std floored at −5 (blocks of 50 updates: the largest critic loss, the
@@ -228,9 +229,9 @@ for lo, hi in ((0, 5_000), (5_500, 6_000), (30_000, 31_000), (54_000, 55_000)):
 #   closed-form KL in the target removes the calm-time noise of part 2, but not the spike,
 #   which is in the exact KL itself.
 # * Compare the stage-1 candidates: `teac-np summarize results/stage1 --by label`.
-# * Replay stage 1's default to its spike: `python scripts/trace_target_terms.py teac.npz 0
+# * Replay `teac-dual-adam` to its spike: `python scripts/trace_target_terms.py teac.npz 0
 #   72000 --log-std-min -20` (about ten minutes), and look for the states whose log-std
-#   collapses; without the flag the replay is today's default, which floors it at −5.
-# * Compare the floor with stage 1's default over 5 seeds: `teac-np summarize
+#   collapses; without the flag the replay is `teac-floor`, which floors it at −5.
+# * Compare the floor with `teac-dual-adam` over 5 seeds: `teac-np summarize
 #   results/figure1_hopper/variant=teac results/probe_log_std_floor --by log_std_min
 #   --versus log_std_min=-20.0`.

@@ -1,15 +1,18 @@
 """The teaching notebooks: each runs top to bottom on a real kernel, matches its source, and
 draws its figures.
 
-Every notebook is executed headless with nbclient on the ``python3`` kernel, in small mode
-(``TEAC_NP_SMALL=1``), from ``notebooks/`` as the working directory, with its figures
-written to a temporary ``TEAC_NP_FIGDIR``. Notebook 6 also runs against a directory of
-small fake run directories (``TEAC_NP_RESULTS_DIR``) to exercise the committed-results
-path, and against an empty one to check that it skips gracefully.
+Each committed ``.ipynb`` is its ``.py`` executed (``scripts/sync_notebooks.py``), and it
+records the hash of the source it was made from: a notebook whose source changed since is
+stale and fails here. Every notebook is also executed headless with nbclient on the
+``python3`` kernel, in small mode (``TEAC_NP_SMALL=1``), from ``notebooks/`` as the working
+directory, with its figures written to a temporary ``TEAC_NP_FIGDIR``. Notebook 6 also runs
+against a directory of small fake run directories (``TEAC_NP_RESULTS_DIR``) to exercise the
+committed-results path, and against an empty one to check that it skips gracefully.
 """
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import jupytext
@@ -22,23 +25,18 @@ ROOT = Path(__file__).resolve().parents[1]
 NB_DIR = ROOT / "notebooks"
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
-EXPECTED_FIGURES = {
-    "01_networks_and_backprop": ["01_fd_step_size.png", "01_gradcheck_suite.png"],
-    "02_squashed_gaussian": ["02_tanh_correction.png", "02_densities.png", "02_entropy.png"],
-    "03_critic": ["03_critic_steps.png", "03_lemma1_convergence.png"],
-    "04_actor": ["04_closed_form.png", "04_actor_iterates.png", "04_three_fixed_points.png",
-                 "04_lemma2.png"],
-    "05_dual_variables": ["05_duals_trust_region_active.png", "05_duals_entropy_active.png",
-                          "05_direct_vs_log.png", "05_eta_rules.png"],
-    "06_training_on_hopper": ["06_learning_curve.png", "06_plot_runs_curve.png",
-                              "06_plot_runs_diagnostics.png", "06_trust_region.png"],
-    "07_paper_vs_published_code": ["07_old_logp_estimators.png", "07_actor_gradients.png",
-                                   "07_dual_schemes.png", "07_short_run.png"],
-    "08_why_the_paper_diverges": ["08_cascade.png", "08_dual_step.png"],
-    "09_two_trust_regions": ["09_ratio_distribution.png", "09_epoch_kl_vs_tau.png",
-                             "09_far_sample.png"],
-}
-RESULTS_FIGURES = ["06_results_curve.png", "06_results_diagnostics.png"]
+RESULTS_FIGURES = ["06_results_curve.png", "06_results_diagnostics.png"]  # only with results
+FIGURE_NAME = re.compile(r"[\"'](\d\d_\w+\.png)[\"']")
+
+
+def promised_figures(source):
+    """The figures a notebook source names (``"NN_name.png"``), but for the committed-results
+    figures of notebook 6, which it draws only when the results are there."""
+    names = dict.fromkeys(FIGURE_NAME.findall(Path(source).read_text(encoding="utf-8")))
+    return [n for n in names if n not in RESULTS_FIGURES]
+
+
+EXPECTED_FIGURES = {p.stem: promised_figures(p) for p in sorted(NB_DIR.glob("[0-9][0-9]_*.py"))}
 SKIP_MESSAGE = "No committed results under"
 
 
@@ -94,10 +92,19 @@ def make_fake_results(directory):
 
 
 def test_every_notebook_has_a_source_a_pair_and_expected_figures():
-    sources = sorted(p.stem for p in NB_DIR.glob("[0-9][0-9]_*.py"))
-    assert sources == sorted(EXPECTED_FIGURES)
-    for stem in sources:
+    assert len(EXPECTED_FIGURES) >= 8
+    for stem, figures in EXPECTED_FIGURES.items():
         assert (NB_DIR / f"{stem}.ipynb").is_file(), f"{stem}.ipynb is missing"
+        assert figures, f"{stem}.py saves no figure"
+        assert all(f.startswith(stem[:3]) for f in figures), (stem, figures)
+
+
+def test_promised_figures_are_read_from_the_source(tmp_path):
+    source = tmp_path / "05_x.py"
+    source.write_text('savefig(fig, "05_a.png")\nname = \'05_b.png\'\nsavefig(fig, "05_a.png")\n')
+    assert promised_figures(source) == ["05_a.png", "05_b.png"]
+    assert "06_trust_region.png" in EXPECTED_FIGURES["06_training_on_hopper"]
+    assert "06_results_curve.png" not in EXPECTED_FIGURES["06_training_on_hopper"]
 
 
 @pytest.mark.parametrize("name", sorted(EXPECTED_FIGURES))
@@ -112,11 +119,28 @@ def test_ipynb_is_in_sync_with_its_py_source(name):
 
 
 @pytest.mark.parametrize("name", sorted(EXPECTED_FIGURES))
-def test_ipynb_is_committed_without_outputs(name):
+def test_committed_ipynb_is_executed_from_its_current_source(name):
+    """Stale (made from another version of its .py), unexecuted or failed: the test fails."""
+    sync = _load_sync_script()
+    reason = sync.is_stale(NB_DIR / f"{name}.py")
+    assert not reason, f"{name}.ipynb is stale ({reason}): run python scripts/sync_notebooks.py"
     nb = nbformat.read(NB_DIR / f"{name}.ipynb", as_version=4)
+    assert nb.metadata["teac_np"]["mode"] in ("full", "small")
     for i, cell in enumerate(nb.cells):
-        if cell.cell_type == "code":
-            assert cell.outputs == [] and cell.execution_count is None, f"cell {i} has outputs"
+        if cell.cell_type == "code" and cell.source.strip():
+            assert cell.execution_count is not None, f"{name}: cell {i} was not executed"
+            errors = [o for o in cell.outputs if o.get("output_type") == "error"]
+            assert not errors, f"{name}: cell {i} raised {errors[0].get('ename')}"
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED_FIGURES))
+def test_committed_ipynb_shows_its_figures(name):
+    """A student who opens the .ipynb on the repository's web page sees every figure."""
+    nb = nbformat.read(NB_DIR / f"{name}.ipynb", as_version=4)
+    images = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs
+              if "image/png" in o.get("data", {})]
+    assert len(images) >= len(EXPECTED_FIGURES[name]), (
+        f"{name}.ipynb shows {len(images)} figures; its source saves {EXPECTED_FIGURES[name]}")
 
 
 @pytest.mark.parametrize("name", sorted(EXPECTED_FIGURES))
@@ -128,16 +152,21 @@ def test_notebook_opens_with_what_it_teaches_and_closes_with_what_to_try_next(na
     assert last.cell_type == "markdown" and "What to try next" in last.source
 
 
-def test_sync_script_reproduces_the_committed_notebooks(tmp_path):
+def test_sync_script_renders_the_committed_cells_and_finds_a_stale_notebook(tmp_path):
     sync = _load_sync_script()
     for py_path in sync.sources():
-        (tmp_path / py_path.name).write_text(py_path.read_text(encoding="utf-8"))
-    assert len(sync.sync(check=True, directory=tmp_path)) == len(EXPECTED_FIGURES)
-    sync.sync(directory=tmp_path)
-    assert sync.sync(check=True, directory=tmp_path) == []
-    for py_path in sync.sources():
-        ipynb = py_path.with_suffix(".ipynb")
-        assert (tmp_path / ipynb.name).read_text() == ipynb.read_text(), ipynb.name
+        committed = nbformat.read(py_path.with_suffix(".ipynb"), as_version=4)
+        rendered = sync.render(py_path)
+        assert [(c.cell_type, c.source, c.id) for c in rendered.cells] == [
+            (c.cell_type, c.source, c.id) for c in committed.cells], py_path.name
+    source = sync.sources()[0]
+    (tmp_path / source.name).write_text(source.read_text(encoding="utf-8"), encoding="utf-8")
+    assert sync.sync(check=True, directory=tmp_path) == [tmp_path / f"{source.stem}.ipynb"]
+    (tmp_path / f"{source.stem}.ipynb").write_text(source.with_suffix(".ipynb").read_text())
+    assert sync.sync(check=True, directory=tmp_path) == []  # the committed one is current
+    with (tmp_path / source.name).open("a", encoding="utf-8") as f:
+        f.write("\n# %%\nprint('an edit')\n")
+    assert sync.is_stale(tmp_path / source.name) == "made from another version of its source"
 
 
 # --- execution on a real kernel ------------------------------------------------------------
@@ -167,3 +196,13 @@ def test_06_skips_the_committed_results_when_absent(monkeypatch, tmp_path):
     nb = execute("06_training_on_hopper", monkeypatch, figdir, TEAC_NP_RESULTS_DIR=str(empty))
     assert SKIP_MESSAGE in stdout_of(nb)
     assert not any((figdir / name).exists() for name in RESULTS_FIGURES)
+
+
+def test_sync_keeps_a_progress_bars_last_state_in_one_output():
+    tidy = _load_sync_script().tidy_streams
+    outputs = [nbformat.v4.new_output("stream", name="stderr", text="  0%|  | 0/9\r"),
+               nbformat.v4.new_output("stream", name="stderr", text=" 50%|# | 4/9\r100%| 9/9\n"),
+               nbformat.v4.new_output("stream", name="stdout", text="done\n")]
+    merged = tidy(outputs)
+    assert [o["name"] for o in merged] == ["stderr", "stdout"]
+    assert merged[0]["text"] == "100%| 9/9\n" and merged[1]["text"] == "done\n"
