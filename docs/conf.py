@@ -50,7 +50,8 @@ nb_merge_streams = True
 
 html_theme = "furo"
 html_title = "teac-np: TEAC step by step"
-html_static_path = []
+html_static_path = ["_static"]
+html_css_files = ["teac_np.css"]
 html_copy_source = False
 html_show_sourcelink = False
 suppress_warnings = ["myst.header"]
