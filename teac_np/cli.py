@@ -48,13 +48,16 @@ def _default_text(name, presets, base):
 
 
 def _algo_in(argv):
-    """The value of ``--algo`` in a train command line (``teac`` when absent)."""
+    """The value of ``--algo`` in a train command line; without it, the algorithm recorded
+    in the ``--resume`` directory's config.json; else ``teac``."""
     argv = list(argv or [])
     for i, word in enumerate(argv):
         if word == "--algo" and i + 1 < len(argv):
             return argv[i + 1]
         if word.startswith("--algo="):
             return word.split("=", 1)[1]
+    if argv[:1] == ["train"] and "--resume" in argv[:-1]:
+        return _run_algo(argv[argv.index("--resume") + 1])
     return "teac"
 
 
@@ -96,7 +99,7 @@ def build_parser(argv=None):
     train = sub.add_parser("train", help="train an agent (or --resume a run)")
     train.add_argument("--out", help="run directory (config.json, progress.csv, checkpoint.npz)")
     train.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR")
-    train.add_argument("--algo", choices=tuple(ALGOS), default="teac",
+    train.add_argument("--algo", choices=tuple(ALGOS), default=None,
                        help="teac (the default) or ppo (PPO-clip; teac-np train --algo ppo "
                        "--help lists its flags)")
     if algo == "ppo":
@@ -162,8 +165,7 @@ def build_parser(argv=None):
 
 
 def _config_from_args(args):
-    algo = getattr(args, "algo", "teac")
-    cls, variants, make = ALGOS[algo]
+    cls, variants, make = ALGOS[getattr(args, "algo", None) or "teac"]
     overrides = {f.name: getattr(args, f.name) for f in dataclasses.fields(cls)
                  if f.name not in NOT_FLAGS and getattr(args, f.name, None) is not None}
     return make(args.variant or variants[0], **overrides)
@@ -185,7 +187,10 @@ def cmd_train(args):
     from teac_np.training import loop as training
 
     if args.resume:
-        cls = ALGOS[args.algo][0]
+        algo = _run_algo(args.resume)
+        if args.algo and args.algo != algo:
+            raise ValueError(f"--algo {args.algo}: {args.resume} holds a {algo} run")
+        cls = ALGOS[algo][0]
         given = [f.name for f in dataclasses.fields(cls) if f.name not in (*NOT_FLAGS,
                  "total_steps", "env") and getattr(args, f.name, None) is not None]
         if given or args.variant:
@@ -194,7 +199,7 @@ def cmd_train(args):
         if args.out:
             raise ValueError(f"--resume continues the run in its own directory "
                              f"({args.resume}); --out {args.out} cannot be given with it")
-        if _run_algo(args.resume) == "ppo":
+        if algo == "ppo":
             from teac_np.ppo.trainer import resume
 
             trainer = resume(args.resume, args.total_steps, args.env)

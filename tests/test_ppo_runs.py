@@ -147,3 +147,12 @@ def test_ppo_bench_line_measures_ours_and_prints_both(monkeypatch, capsys):
     out = capsys.readouterr().out
     assert ours > 0 and theirs == 50.0
     assert f"teac-np PPO: {ours:,.0f} env-steps/s" in out and "SB3 PPO:     50 env-steps/s" in out
+
+
+def test_ppo_resume_reads_the_algorithm_from_the_run(straight, capsys):
+    """``train --resume`` of a PPO run takes PPO's flags (and refuses them but --steps);
+    ``--algo teac`` on a PPO run is refused in one line."""
+    assert cli.main(["train", "--resume", str(straight.out), "--n-epochs", "3"]) == 2
+    assert "only --steps may change (got n_epochs)" in capsys.readouterr().err
+    assert cli.main(["train", "--algo", "teac", "--resume", str(straight.out)]) == 2
+    assert "holds a ppo run" in capsys.readouterr().err

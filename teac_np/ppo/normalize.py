@@ -30,7 +30,11 @@ class RunningMeanStd:
         difference of the means, mean ← mean + δ N/n and
         var ← (count·var + N·var_batch + δ² count N / n) / n."""
         batch = np.asarray(batch, np.float64)
-        b_mean, b_var, b_count = batch.mean(axis=0), batch.var(axis=0), batch.shape[0]
+        b_count = batch.shape[0]
+        if b_count == 1:  # one sample (every step): its mean and variance, exactly
+            b_mean, b_var = batch[0], 0.0
+        else:
+            b_mean, b_var = batch.mean(axis=0), batch.var(axis=0)
         delta = b_mean - self.mean
         total = self.count + b_count
         m2 = self.var * self.count + b_var * b_count + delta**2 * self.count * b_count / total
