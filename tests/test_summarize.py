@@ -55,9 +55,12 @@ def test_summarize_groups_by_swept_value_and_reports_each_column(tmp_path):
     assert small["return at 100,000"] == "1005 (1000–1010)"
     # evaluations at 80k, 84k, …, 100k: mean step 90k → 900, +10·seed
     assert small["evaluations 80k–100k, mean over seeds"] == "905 (900–910)"
+    # two seeds: the bootstrap's ends are the two scores (each resample of both is 1/4)
+    assert small["IQM [95% CI]"] == small["mean [95% CI]"] == "905 [900, 910]"
     assert small["stopped early"] == "0" and small["env-steps/s"] == "200 (200–200)"
     stopped = rows["tau=0.5"]
     assert stopped["stopped early"] == "1" and stopped["return at 100,000"] == "—"
+    assert stopped["IQM [95% CI]"] == stopped["mean [95% CI]"] == "—"  # no 80k–100k score
     assert stopped["α or β left [1e-3, 1e3]"] == "1 (α above: 1)"
     assert small["α or β left [1e-3, 1e3]"] == "0"
     assert stopped["last step reached"] == "44,000"
@@ -108,12 +111,13 @@ def test_welch_interval_covers_the_true_difference_95_percent_of_the_time_at_3_s
 def test_summarize_versus_adds_the_difference_from_one_group(tmp_path, capsys):
     sweep_tree(tmp_path)
     rows = {r["group"]: r for r in table_rows(summarize([tmp_path], ["tau"], "tau=0.005"))}
-    column = "80k–100k minus tau=0.005 (95% Welch t interval)"
+    column = "80k–100k minus tau=0.005 (95% Welch t interval); P(better) [95% CI]"
     assert rows["tau=0.005"][column] == "reference"
-    # scores 1900 and 1910 against 900 and 910: se = √(50/2 + 50/2) = √50, df = 2
+    # scores 1900 and 1910 against 900 and 910: se = √(50/2 + 50/2) = √50, df = 2; every
+    # run above every reference run, in every resample: P(better) 1 [1, 1]
     half = stats.t.ppf(0.975, 2) * np.sqrt(50)
     assert rows["tau=0.1"][column] == f"+1000 ({1000 - half:+.0f} to {1000 + half:+.0f}; " \
-        "2 vs 2 seeds)"
+        "2 vs 2 seeds); P(better) 1.00 [1.00, 1.00]"
     assert rows["tau=0.5"][column] == "— (0 vs 2 seeds)"  # stopped at 44k: no score
     for seed, (low, high) in enumerate(((5.0, 7.0), (6.0, 9.0))):  # two more environments
         write_run(tmp_path / "walker" / "tau=0.005" / f"seed={seed}", [low] * 25, tau=0.005)
@@ -126,11 +130,32 @@ def test_summarize_versus_adds_the_difference_from_one_group(tmp_path, capsys):
     assert list(rows)[:3] == ["HalfCheetah-v5: tau=0.1", "Hopper-v5: tau=0.005",
                               "Hopper-v5: tau=0.1"]  # environment first, then τ by value
     assert rows["Walker2d-v5: tau=0.1"][column].startswith("+2 (")  # 8 - 5.5: its own env's
+    assert rows["Walker2d-v5: tau=0.1"][column].endswith("P(better) 1.00 [1.00, 1.00]")
     assert rows["Hopper-v5: tau=0.1"][column].startswith("+1000 (")
     assert rows["HalfCheetah-v5: tau=0.1"][column] == "no such group here"
     assert cli.main(["summarize", str(tmp_path), "--by", "tau", "--versus", "tau=9"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--versus tau=9: no such group" in err
+
+
+def test_summarize_iqm_is_the_mean_of_the_middle_half_and_p_better_of_equal_groups_half(
+        tmp_path):
+    """Eight seeds scoring 100, …, 700 and 10,000: the IQM is the mean of 300–600, the mean
+    1,600; a group of the same scores is better half the time. Bug caught: the IQM column
+    showing the mean, or the columns swapped."""
+    scores = [100.0, 200.0, 300.0, 400.0, 500.0, 600.0, 700.0, 10_000.0]
+    for tau in (0.005, 0.1):
+        for seed, score in enumerate(scores):
+            write_run(tmp_path / f"tau={tau}" / f"seed={seed}", [score] * 25, tau=tau)
+    write_run(tmp_path / "tau=0.5" / "seed=0", [1.0] * 25, tau=0.5)  # one seed
+    rows = {r["group"]: r for r in table_rows(summarize([tmp_path], ["tau"], "tau=0.005"))}
+    assert rows["tau=0.1"]["IQM [95% CI]"].startswith("450 [")
+    assert rows["tau=0.1"]["mean [95% CI]"].startswith("1600 [")
+    versus = rows["tau=0.1"]["80k–100k minus tau=0.005 (95% Welch t interval); P(better) [95% CI]"]
+    assert versus.startswith("+0 (") and " P(better) 0.50 [" in versus
+    assert rows["tau=0.5"]["IQM [95% CI]"] == "1 (no interval)"
+    assert rows["tau=0.5"]["80k–100k minus tau=0.005 (95% Welch t interval); P(better) [95% CI]"] \
+        .endswith("8 seeds); P(better) 0.00 (no interval)")
 
 
 def test_group_by_an_unknown_field_is_an_error_naming_it(tmp_path):

@@ -3,17 +3,21 @@
 Columns: seeds; the evaluation return at the last evaluation at or before 50k and 100k
 steps (mean and min–max over seeds); the mean over seeds of each run's evaluations
 averaged over 80k–100k (a run counts only if it has every evaluation in that window);
-runs that stopped early (a sweep's runs still to be resumed are marked "going" and not
-counted); runs whose learned α or β left [1e-3, 1e3]; env-steps/s; the last step each run
-reached. With ``versus``, one more: the group's 80k–100k mean minus that group's, with
-Welch's 95% t interval and the seeds on each side (:func:`welch_interval`). A run that
-stopped early has no score and is left out of it (the "stopped early" column counts it).
-"""
+the interquartile mean (IQM) and the mean of those 80k–100k scores, each with the 95%
+interval of rliable's stratified bootstrap (:mod:`teac_np.analysis.rl_stats`; one task, so
+it resamples the seeds); runs that stopped early (a sweep's runs still to be resumed are
+marked "going" and not counted); runs whose learned α or β left [1e-3, 1e3]; env-steps/s;
+the last step each run reached. With ``versus``, one more: the group's 80k–100k mean minus
+that group's, with Welch's 95% t interval and the seeds on each side (:func:`welch_interval`),
+then the probability that a run of the group scores above a run of that group, P(better),
+with its 95% bootstrap interval. A run that stopped early has no score and is left out of
+these (the "stopped early" column counts it)."""
 
 from __future__ import annotations
 
 import numpy as np
 
+from teac_np.analysis import rl_stats
 from teac_np.analysis.runs import aligned, find_runs, group_runs, sweep_state
 
 MARKS = (50_000, 100_000)
@@ -101,7 +105,10 @@ def row(label, runs, marks):
     for mark in marks:
         where = np.flatnonzero(steps == mark) if mark is not None else []
         cells.append(describe(values[:, where[0]]) if len(where) else "—")
-    cells.append(describe(window_means(steps, values)))
+    scores = window_means(steps, values)
+    cells.append(describe(scores))
+    robust = rl_stats.mean_and_iqm(scores)
+    cells += [_interval_cell(*robust["iqm"], "{:.0f}"), _interval_cell(*robust["mean"], "{:.0f}")]
     last = [int(prog["step"][-1]) for _, prog, _ in runs]
     going = [_in_progress(run, prog, config) for run, prog, config in runs]
     cells.append(str(stopped_early(runs)))
@@ -144,10 +151,11 @@ def summarize(paths, by=None, versus=None):
         before = all_steps[all_steps <= mark]
         marks.append(int(before.max()) if before.size else None)
     head = ["group", "seeds", *(f"return at {m:,}" if m else "return at —" for m in marks),
-            "evaluations 80k–100k, mean over seeds", "stopped early",
+            "evaluations 80k–100k, mean over seeds", "IQM [95% CI]", "mean [95% CI]",
+            "stopped early",
             "α or β left [1e-3, 1e3]", "env-steps/s", "last step reached"]
     if versus is not None:
-        head.append(f"80k–100k minus {versus} (95% Welch t interval)")
+        head.append(f"80k–100k minus {versus} (95% Welch t interval); P(better) [95% CI]")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for label, runs in groups.items():
         line = row(label, runs, marks)
@@ -173,6 +181,18 @@ def _versus_cell(scores, reference):
     n = int(np.isfinite(scores).sum()), int(np.isfinite(reference).sum())
     diff, low, high = welch_interval(scores, reference)
     seeds = f"{n[0]} vs {n[1]} seeds"
+    if not np.isfinite(diff):
+        return f"— ({seeds})"
+    better = _interval_cell(*rl_stats.probability_of_improvement(scores, reference), "{:.2f}")
     if not np.isfinite(low):
-        return f"— ({seeds})" if not np.isfinite(diff) else f"{diff:+.0f} (no interval; {seeds})"
-    return f"{diff:+.0f} ({low:+.0f} to {high:+.0f}; {seeds})"
+        return f"{diff:+.0f} (no interval; {seeds}); P(better) {better}"
+    return f"{diff:+.0f} ({low:+.0f} to {high:+.0f}; {seeds}); P(better) {better}"
+
+
+def _interval_cell(point, low, high, fmt):
+    """'point [low, high]', 'point (no interval)' below 2 seeds, '—' without a score."""
+    if not np.isfinite(point):
+        return "—"
+    if not np.isfinite(low):
+        return f"{fmt.format(point)} (no interval)"
+    return f"{fmt.format(point)} [{fmt.format(low)}, {fmt.format(high)}]"
