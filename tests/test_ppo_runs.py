@@ -156,3 +156,21 @@ def test_ppo_resume_reads_the_algorithm_from_the_run(straight, capsys):
     assert "only --steps may change (got n_epochs)" in capsys.readouterr().err
     assert cli.main(["train", "--algo", "teac", "--resume", str(straight.out)]) == 2
     assert "holds a ppo run" in capsys.readouterr().err
+
+
+def test_ppo_config_too_large_for_memory_is_refused_before_allocating(tmp_path, capsys):
+    """A config.json may not make a resume allocate more than the machine has."""
+    import json
+
+    from teac_np.training.ppo_config import check_ppo_memory
+
+    big = make_ppo_config(hidden=(8192,) * 16)
+    with pytest.raises(ValueError, match=r"hidden=\[8192, .*GiB, more than this machine"):
+        check_ppo_memory(big, 11, 3, available=2**30)
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps({"config": big.to_dict()}))
+    checkpoint.save(run / "checkpoint.npz", {}, {"algo": "ppo", "config": big.to_dict()})
+    assert cli.main(["train", "--resume", str(run)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "GiB" in err, err

@@ -14,7 +14,7 @@ from teac_np.training.evaluate import (
     check_video_path,
     deterministic_returns,
 )
-from teac_np.training.ppo_config import ppo_from_dict
+from teac_np.training.ppo_config import check_ppo_memory, ppo_from_dict
 
 NOT_THE_AGENT = ("rollout.", "loop.", "rng.", "env.", "ppo.ret_rms.")
 MAX_DIM = 100_000
@@ -32,6 +32,7 @@ def load_agent(path, env=None):
     if not all(type(d) is int and 0 < d <= MAX_DIM for d in dims):
         raise checkpoint.CheckpointError(f"{path} has invalid metadata: obs_dim, act_dim = "
                                          f"{dims!r}")
+    check_ppo_memory(config, *dims)
     agent = PPOAgent(*dims, config, np.random.default_rng(0))
     expected = agent.state()
     arrays, _ = checkpoint.load(path, expected, skip=NOT_THE_AGENT)

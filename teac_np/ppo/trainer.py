@@ -26,6 +26,7 @@ from teac_np.training import rundir
 from teac_np.training.envs import ActionScaler, make_env, trusted_env_id
 from teac_np.training.evaluate import deterministic_returns
 from teac_np.training.loop import TrainingError
+from teac_np.training.ppo_config import check_ppo_memory
 from teac_np.training.progress import LINE_EVERY, ProgressLines, install_sigint, progress_bar
 
 
@@ -48,6 +49,7 @@ class PPOTrainer:
         self.env = make_env(config.env, config.max_episode_steps)
         self.eval_env = make_env(config.env, config.max_episode_steps)
         obs_dim, act_dim = self.env.observation_space.shape[0], self.env.action_space.shape[0]
+        check_ppo_memory(config, obs_dim, act_dim)
         self.scale = ActionScaler(self.env.action_space)
         seeds = np.random.SeedSequence(config.seed).spawn(5)
         init_rng, self.batch_rng, self.action_rng = (np.random.default_rng(s) for s in seeds[:3])

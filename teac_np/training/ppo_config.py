@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import typing
 from dataclasses import dataclass
 
@@ -222,3 +223,24 @@ def any_from_dict(d):
     from teac_np.training.config import from_dict
 
     return ppo_from_dict(d) if algo_of(d) == "ppo" else from_dict(d)
+
+
+def check_ppo_memory(config, obs_dim, act_dim, available=None):
+    """Refuse a PPO config whose networks and rollout would not fit in this machine's memory.
+
+    An estimate made before anything is allocated: about eight copies of the parameters
+    (themselves, Adam's m and v and its scratch, gradients, a cast copy) and the rollout's
+    arrays (states, actions and six numbers per step).
+    """
+    item = 8 if config.dtype == "float64" else 4
+    params = 0
+    for out_dim in (act_dim, 1):
+        widths = [obs_dim, *config.hidden, out_dim]
+        params += sum(a * b + b for a, b in zip(widths[:-1], widths[1:], strict=True))
+    need = 8 * params * item + config.n_steps * (obs_dim + act_dim + 6) * 8
+    if available is None:
+        available = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    if need > available:
+        raise ValueError(f"hidden={list(config.hidden)} and n_steps={config.n_steps:,} need "
+                         f"about {need / 2**30:.1f} GiB, more than this machine's "
+                         f"{available / 2**30:.1f} GiB")
