@@ -31,8 +31,9 @@ Subpackages, each importing only those before it (``tests/test_layout.py``):
   against SB3's), ``bench.concurrent`` (N
   loops at once).
 * ``analysis``: ``analysis.runs`` (reading runs and sweeps), ``analysis.plotting``
-  (figures), ``analysis.summarize`` (the results table), ``analysis.binds`` (does the
-  trust region bind) and ``analysis.notebook`` (helpers for the teaching notebooks).
+  (figures), ``analysis.summarize`` (the results table), ``analysis.rl_stats`` (its IQM,
+  bootstrap intervals and probability of improvement, by rliable), ``analysis.binds`` (does
+  the trust region bind) and ``analysis.notebook`` (helpers for the teaching notebooks).
 
 ``cli`` is the ``teac-np`` command line.
 """
