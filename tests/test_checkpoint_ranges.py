@@ -154,6 +154,8 @@ RESUME_CASES = [  # (edit, the words of the message); the run is at step 600, 45
      "rng.action_space state.state = 5.5 is not a whole number"),
     (rng("env.rng", lambda s: s.update(uinteger=2**40)), "env.rng uinteger = 1099511627776"),
     (rng("rng.batch_rng", lambda s: s.pop("has_uint32")), "rng.batch_rng is not a generator"),
+    (rng("rng.agent", lambda s: s.pop("bit_generator")), "rng.agent is not a generator state: "
+                                                          "KeyError: 'bit_generator'"),
     (info(interval_updates=1e9), "last_info.interval_updates = 1000000000.0"),
     (info(interval_updates=0.5), "last_info.interval_updates = 0.5"),
     (info(interval_kl_over_tau=0.5), "last_info.interval_kl_over_tau = 0.5"),
