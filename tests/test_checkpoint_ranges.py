@@ -15,8 +15,10 @@ from helpers_train import TINY_FLAGS
 from test_hostile_files import assert_one_line_error, run_cli
 
 from teac_np import cli
-from teac_np.training import checkpoint
+from teac_np.core.agent import TEACAgent
+from teac_np.training import checkpoint, evaluate
 from teac_np.training.checkpoint import CheckpointError, check_range
+from teac_np.training.config import make_config
 
 
 @pytest.mark.parametrize("value, bounds, words", [
@@ -250,3 +252,13 @@ def test_eval_of_an_actor_whose_outputs_overflow_is_one_line_without_numpy_warni
     assert "Warning" not in err and "return" not in out
     code, out, err = run_cli("eval", teac_run / "checkpoint.npz", "--episodes", "1")
     assert code == 0 and "return over 1 episodes" in out and not err.strip(), err  # control
+
+
+def test_a_nan_observation_gives_a_non_finite_action_that_is_refused_too():
+    """NaN passes through a matmul quietly (no floating-point flag), so the action itself is
+    checked as well: here the actor is sound and the observation is not."""
+    agent = TEACAgent(3, 1, make_config(hidden=(8, 8)), np.random.default_rng(0))
+    assert np.isfinite(evaluate._finite_action(agent, np.zeros(3), "step 1")).all()
+    with pytest.raises(evaluate.PolicyOutputError, match=r"not finite \(action \[nan\] at "
+                                                         r"step 1\)"):
+        evaluate._finite_action(agent, np.full(3, np.nan), "step 1")
