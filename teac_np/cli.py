@@ -151,8 +151,15 @@ def build_parser(argv=None):
     summ.add_argument("--by", nargs="+", metavar="FIELD", default=None,
                       help="group runs by these swept values or config fields")
     summ.add_argument("--versus", metavar="GROUP", default=None,
-                      help="compare every group's 80k-100k mean with this group's (Welch's "
-                      "95%% t interval of the difference), e.g. 'variant=sac'")
+                      help="compare every group's mean score (over the --window) with this "
+                      "group's (Welch's 95%% t interval of the difference, P(better)), e.g. "
+                      "'variant=sac'")
+    summ.add_argument("--window", nargs=2, metavar=("START", "END"), default=None,
+                      help="score each run by the mean of its evaluations from START to END "
+                      "steps, e.g. 900000 1e6 (default: 80000 100000)")
+    summ.add_argument("--marks", nargs="+", metavar="STEP", default=None,
+                      help="the return columns: the last evaluation at or before each STEP, "
+                      "e.g. 100000 1e6 (default: 50000 100000)")
 
     binds = sub.add_parser("binds", help="does the trust region bind? (Markdown table)")
     binds.add_argument("runs", nargs="+", metavar="DIR", help="run directories or sweeps")
@@ -280,7 +287,7 @@ def cmd_sweep(args):
 def cmd_summarize(args):
     from teac_np.analysis.summarize import summarize
 
-    print(summarize(args.runs, args.by, args.versus))
+    print(summarize(args.runs, args.by, args.versus, args.window, args.marks))
     return 0
 
 

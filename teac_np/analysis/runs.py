@@ -102,32 +102,55 @@ def sweep_state(run_dir):
     return None
 
 
+def run_variant(config):
+    """A run's variant; for a peer's run (``python -m teac_np.bench.peer_train``, whose
+    config has ``peer`` and ``algo`` and no variant) the peer and algorithm, e.g.
+    ``sb3-ppo``; ``unknown`` for a run that names neither."""
+    if "variant" in config:
+        return config["variant"]
+    if "peer" in config:
+        return f"{config['peer']}-{config.get('algo', 'unknown')}"
+    return "unknown"
+
+
+def field_value(run_dir, config, key):
+    """The run's value of ``key``: its swept value, else its config field (``variant``:
+    :func:`run_variant`, so a peer's run has one); None when it has neither."""
+    swept = swept_values(run_dir)
+    if key in swept:
+        return swept[key]
+    if key == "variant" and ("variant" in config or "peer" in config):
+        return run_variant(config)
+    return config.get(key)
+
+
 def run_labels(configs):
-    """Each run's group: its variant, plus every setting in which runs of that variant differ
-    (seeds, step budgets and thread counts aside), e.g. ``teac, dual_optimizer=sgd`` and
-    ``teac, dual_optimizer=adam``; runs of one setup on several seeds share a label."""
+    """Each run's group: its variant (:func:`run_variant`), plus every setting in which runs
+    of that variant differ (seeds, step budgets and thread counts aside), e.g. ``teac,
+    dual_optimizer=sgd`` and ``teac, dual_optimizer=adam``; runs of one setup on several
+    seeds share a label."""
     by_variant = {}
     for config in configs:
-        by_variant.setdefault(config.get("variant", "unknown"), []).append(config)
+        by_variant.setdefault(run_variant(config), []).append(config)
     varying = {}
     for variant, group in by_variant.items():
         keys = set().union(*group) - {"variant", *PER_RUN_FIELDS}
         varying[variant] = sorted(k for k in keys if len({json.dumps(c.get(k), sort_keys=True)
                                                           for c in group}) > 1)
-    return [", ".join([variant := c.get("variant", "unknown"),
+    return [", ".join([variant := run_variant(c),
                        *(f"{k}={c.get(k)}" for k in varying[variant])]) for c in configs]
 
 
 def _labels_by(loaded, by):
     labels = []
     for run, _, config in loaded:
-        swept = swept_values(run)
         parts = []
         for key in by:
-            if key not in swept and key not in config:
+            value = field_value(run, config, key)
+            if value is None and key not in config:
                 raise ValueError(f"--by {key}: run {run} has no swept value or config field "
                                  f"{key!r}")
-            parts.append(f"{key}={swept.get(key, config.get(key))}")
+            parts.append(f"{key}={value}")
         labels.append(", ".join(parts))
     return labels
 
@@ -136,10 +159,9 @@ def _value_order(run, by):
     """Sort key of a run by the fields ``by``: numbers by value (τ = 0.005 before 0.01),
     then text; the environment first, so each panel keeps the same order."""
     run_dir, _, config = run
-    swept = swept_values(run_dir)
     key = [(1, str(config.get("env")))]
     for field in by:
-        value = swept.get(field, config.get(field))
+        value = field_value(run_dir, config, field)
         try:
             key.append((0, float(value)))
         except (TypeError, ValueError):

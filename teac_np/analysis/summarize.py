@@ -1,17 +1,19 @@
 """``teac-np summarize``: the results table of a set of runs, one Markdown row per group.
 
-Columns: seeds; the evaluation return at the last evaluation at or before 50k and 100k
-steps (mean and min–max over seeds); the mean over seeds of each run's evaluations
-averaged over 80k–100k (a run counts only if it has every evaluation in that window);
-the interquartile mean (IQM) and the mean of those 80k–100k scores, each with the 95%
-interval of rliable's stratified bootstrap (:mod:`teac_np.analysis.rl_stats`; one task, so
-it resamples the seeds); runs that stopped early (a sweep's runs still to be resumed are
-marked "going" and not counted); runs whose learned α or β left [1e-3, 1e3]; env-steps/s;
-the last step each run reached. With ``versus``, one more: the group's 80k–100k mean minus
-that group's, with Welch's 95% t interval and the seeds on each side (:func:`welch_interval`),
-then the probability that a run of the group scores above a run of that group, P(better),
-with its 95% bootstrap interval. A run that stopped early has no score and is left out of
-these (the "stopped early" column counts it)."""
+Columns: seeds; the evaluation return at the last evaluation at or before each *mark*
+(mean and min–max over seeds; the marks are 50k and 100k steps unless ``marks`` names
+others, and the header names the evaluation step used); each run's *score*, the mean of
+its evaluations in the score window (80k–100k unless ``window`` names another; a run
+counts only if it has every evaluation in the window), as the mean over seeds; the
+interquartile mean (IQM) and the mean of those scores, each with the 95% interval of
+rliable's stratified bootstrap (:mod:`teac_np.analysis.rl_stats`; one task, so it resamples
+the seeds); runs that stopped early (a sweep's runs still to be resumed are marked "going"
+and not counted); runs whose learned α or β left [1e-3, 1e3]; env-steps/s; the last step
+each run reached. With ``versus``, one more: the group's mean score minus that group's, with
+Welch's 95% t interval and the seeds on each side (:func:`welch_interval`), then the
+probability that a run of the group scores above a run of that group, P(better), with its
+95% bootstrap interval. A run that stopped early has no score and is left out of these (the
+"stopped early" column counts it). Headers name the window as ``80k–100k``, ``900k–1M``."""
 
 from __future__ import annotations
 
@@ -94,18 +96,18 @@ def welch_interval(a, b, confidence=0.95):
     return float(a.mean() - b.mean()), float(interval.low), float(interval.high)
 
 
-def _scores(runs):
+def _scores(runs, window):
     steps, values = aligned(runs, "eval_return_mean")
-    return window_means(steps, values)
+    return window_means(steps, values, window)
 
 
-def row(label, runs, marks):
+def row(label, runs, marks, window=WINDOW):
     steps, values = aligned(runs, "eval_return_mean")
     cells = [label, str(len(runs))]
     for mark in marks:
         where = np.flatnonzero(steps == mark) if mark is not None else []
         cells.append(describe(values[:, where[0]]) if len(where) else "—")
-    scores = window_means(steps, values)
+    scores = window_means(steps, values, window)
     cells.append(describe(scores))
     robust = rl_stats.mean_and_iqm(scores)
     cells += [_interval_cell(*robust["iqm"], "{:.0f}"), _interval_cell(*robust["mean"], "{:.0f}")]
@@ -134,38 +136,108 @@ def _in_progress(run, prog, config):
         sweep_state(run) in ("pending", "running", "stopped")  # sweep.json only when short
 
 
-def summarize(paths, by=None, versus=None):
+def summarize(paths, by=None, versus=None, window=None, marks=None):
     """The table (a Markdown string) of the runs in or below ``paths``, grouped by ``by``;
     ``versus`` names the group every other is compared with (on each environment its own,
-    when the runs span several)."""
+    when the runs span several). ``window`` (START, END) is the score window and ``marks``
+    the steps of the return columns (steps as numbers or their text, e.g. ``"1e6"``); given,
+    they must lie within the runs' evaluations (:func:`check_window`, :func:`check_marks`),
+    else a one-line ValueError naming ``--window`` or ``--marks``."""
     groups = group_runs(find_runs(paths), by)
+    all_steps, _ = aligned([m for members in groups.values() for m in members],
+                           "eval_return_mean")
+    window = WINDOW if window is None else check_window(steps_of("--window", window), all_steps)
+    marks = _default_marks(all_steps) if marks is None else \
+        check_marks(steps_of("--marks", marks), all_steps)
     references = {label: _reference(label, runs, versus, groups)
                   for label, runs in groups.items()} if versus is not None else {}
     if versus is not None and not any(references.values()):
         raise ValueError(f"--versus {versus}: no such group; the groups are "
                          f"{', '.join(groups)}")
-    all_steps, _ = aligned([m for members in groups.values() for m in members],
-                           "eval_return_mean")
+    span = f"{step_text(window[0])}–{step_text(window[1])}"
+    head = ["group", "seeds", *(f"return at {m:,}" if m else "return at —" for m in marks),
+            f"evaluations {span}, mean over seeds", "IQM [95% CI]", "mean [95% CI]",
+            "stopped early",
+            "α or β left [1e-3, 1e3]", "env-steps/s", "last step reached"]
+    if versus is not None:
+        head.append(f"{span} minus {versus} (95% Welch t interval); P(better) [95% CI]")
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for label, runs in groups.items():
+        line = row(label, runs, marks, window)
+        if versus is not None:
+            ref = references[label]
+            cell = ("no such group here" if ref is None else "reference" if ref == label
+                    else _versus_cell(_scores(runs, window), _scores(groups[ref], window)))
+            line += f" {cell} |"
+        lines.append(line)
+    return "\n".join(lines)
+
+
+def _default_marks(all_steps):
+    """The last evaluation at or before each of :data:`MARKS` (None where there is none)."""
     marks = []
     for mark in MARKS:
         before = all_steps[all_steps <= mark]
         marks.append(int(before.max()) if before.size else None)
-    head = ["group", "seeds", *(f"return at {m:,}" if m else "return at —" for m in marks),
-            "evaluations 80k–100k, mean over seeds", "IQM [95% CI]", "mean [95% CI]",
-            "stopped early",
-            "α or β left [1e-3, 1e3]", "env-steps/s", "last step reached"]
-    if versus is not None:
-        head.append(f"80k–100k minus {versus} (95% Welch t interval); P(better) [95% CI]")
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for label, runs in groups.items():
-        line = row(label, runs, marks)
-        if versus is not None:
-            ref = references[label]
-            cell = ("no such group here" if ref is None else "reference" if ref == label
-                    else _versus_cell(_scores(runs), _scores(groups[ref])))
-            line += f" {cell} |"
-        lines.append(line)
-    return "\n".join(lines)
+    return marks
+
+
+def step_text(step):
+    """A step count as a header writes it: ``80k``, ``1M``, ``12,345``."""
+    if step and step % 1_000_000 == 0:
+        return f"{step // 1_000_000}M"
+    if step and step % 1_000 == 0:
+        return f"{step // 1_000}k"
+    return f"{step:,}"
+
+
+def steps_of(flag, values):
+    """``values`` (numbers or their text: ``100000``, ``100_000``, ``1e6``) as whole step
+    counts ≥ 0, or a one-line ValueError naming ``flag``."""
+    given = " ".join(map(str, values))
+    steps = []
+    for value in values:
+        try:
+            number = float(str(value).replace("_", ""))
+        except ValueError:
+            number = float("nan")
+        if not (np.isfinite(number) and number.is_integer()):
+            raise ValueError(f"{flag} {given}: {value!r} is not a whole number of steps")
+        if number < 0:
+            raise ValueError(f"{flag} {given}: {value} is negative; steps count from 0")
+        steps.append(int(number))
+    return steps
+
+
+def check_window(window, all_steps):
+    """``(START, END)`` when START < END and the window holds an evaluation and ends at or
+    before the runs' last one; else a one-line ValueError naming ``--window``."""
+    given = f"--window {' '.join(map(str, window))}"
+    if len(window) != 2:
+        raise ValueError(f"{given}: takes two steps, START END")
+    start, end = window
+    if start >= end:
+        raise ValueError(f"{given}: START must be below END")
+    if end > all_steps.max() or not ((all_steps >= start) & (all_steps <= end)).any():
+        raise ValueError(f"{given}: outside the runs, whose evaluations span "
+                         f"{int(all_steps.min()):,}–{int(all_steps.max()):,} steps")
+    return start, end
+
+
+def check_marks(marks, all_steps):
+    """The evaluation step of each mark (the last at or before it), each mark within the
+    runs' evaluations and no two on one evaluation; else a one-line ValueError."""
+    used = []
+    for mark in marks:
+        if not all_steps.min() <= mark <= all_steps.max():
+            raise ValueError(f"--marks {mark}: outside the runs, whose evaluations span "
+                             f"{int(all_steps.min()):,}–{int(all_steps.max()):,} steps")
+        used.append(int(all_steps[all_steps <= mark].max()))
+    if len(set(used)) < len(used):
+        raise ValueError(f"--marks {' '.join(map(str, marks))}: two marks fall on one "
+                         f"evaluation (the last at or before each: "
+                         f"{', '.join(f'{u:,}' for u in used)})")
+    return used
 
 
 def _reference(label, runs, versus, groups):
