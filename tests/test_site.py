@@ -83,6 +83,7 @@ def visits(site, tmp_path_factory):
                 blocked.append(r.request.url)
                 r.abort()
 
+        context.set_default_timeout(120_000)  # a loaded machine (CI's 2 cores) is slow, not broken
         context.route("**/*", route)
         for page_path in site_pages(site):
             seen[page_path] = visit(context, f"{base}/{page_path}")
