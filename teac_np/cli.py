@@ -160,6 +160,7 @@ def build_parser(argv=None):
     summ.add_argument("--marks", nargs="+", metavar="STEP", default=None,
                       help="the return columns: the last evaluation at or before each STEP, "
                       "e.g. 100000 1e6 (default: 50000 100000)")
+    _one_line_errors(summ)
 
     binds = sub.add_parser("binds", help="does the trust region bind? (Markdown table)")
     binds.add_argument("runs", nargs="+", metavar="DIR", help="run directories or sweeps")
@@ -169,6 +170,14 @@ def build_parser(argv=None):
 
     sub.add_parser("gradcheck", help="print the gradient-check report")
     return parser
+
+
+def _one_line_errors(parser):
+    """Argparse's errors in ``parser`` (e.g. ``--window`` given one step) as one line, no
+    usage block, exit 2."""
+    def error(message):
+        parser.exit(2, f"{parser.prog}: error: {' '.join(message.split())}\n")
+    parser.error = error
 
 
 def _config_from_args(args):

@@ -123,3 +123,12 @@ def test_explicit_default_window_and_marks_print_the_default_table(tmp_path):
 def test_step_text_writes_headers_steps():
     assert [step_text(s) for s in (80_000, 100_000, 1_000_000, 1_500_000, 12_345, 0)] == \
         ["80k", "100k", "1M", "1500k", "12,345", "0"]
+
+
+def test_a_window_of_one_step_is_argparses_error_on_one_line(tmp_path, capsys):
+    sweep_tree(tmp_path)
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["summarize", str(tmp_path), "--window", "90000"])
+    err = capsys.readouterr().err
+    assert exit_info.value.code == 2 and err.count("\n") == 1, err
+    assert "argument --window: expected 2 arguments" in err
