@@ -28,8 +28,9 @@ Subpackages, each importing only those before it (``tests/test_layout.py``):
   ``checks.report`` (the report).
 * ``bench``: ``bench.speed`` (``teac-np bench``), ``bench.floor`` (the fastest a step
   could be), ``bench.peers`` (SB3, SBX and the matmul ceiling), ``bench.ppo_speed`` (our PPO
-  against SB3's), ``bench.concurrent`` (N
-  loops at once).
+  against SB3's), ``bench.concurrent`` (N loops at once), ``bench.sb3_sac`` (the ``sac``
+  update against SB3's, update for update), ``bench.peer_train`` (SB3's SAC and PPO
+  trained and evaluated by teac-np's protocol).
 * ``analysis``: ``analysis.runs`` (reading runs and sweeps), ``analysis.plotting``
   (figures), ``analysis.summarize`` (the results table), ``analysis.rl_stats`` (its IQM,
   bootstrap intervals and probability of improvement, by rliable), ``analysis.binds`` (does
