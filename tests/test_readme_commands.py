@@ -21,7 +21,8 @@ def test_ci_runs_the_readmes_test_command():
     _, tests = setup_commands()
     ci_lines = [ln for ln in (ROOT / ".ci" / "run").read_text().splitlines()
                 if ln and not ln.startswith("#") and not ln.startswith(("set ", "cd "))
-                and not ln.startswith("apt-get ")]  # the CI machine's browser, not the project
+                and not ln.startswith("apt-get ")  # the CI machine's browser, not the project
+                and not ln.startswith("export CI=")]  # marks the run as CI's (no skips)
     assert ci_lines == [tests.strip()]
 
 
