@@ -7,13 +7,8 @@ import numpy as np
 
 from teac_np.ppo.agent import PolicyError, PPOAgent
 from teac_np.training import checkpoint
-from teac_np.training.envs import make_env, trusted_env_id
-from teac_np.training.evaluate import (
-    _render_env,
-    _write_video,
-    check_video_path,
-    deterministic_returns,
-)
+from teac_np.training.envs import trusted_env_id
+from teac_np.training.evaluate import check_eval_args, evaluate_loaded
 from teac_np.training.ppo_config import check_ppo_memory, ppo_from_dict
 
 NOT_THE_AGENT = ("rollout.", "loop.", "rng.", "env.", "ppo.ret_rms.")
@@ -43,24 +38,9 @@ def load_agent(path, env=None):
 
 def evaluate_checkpoint(path, episodes=10, seed=12345, video=None, env_id=None):
     """Returns ``(mean, std, returns, note)`` as ``training.evaluate.evaluate_checkpoint``."""
-    if type(episodes) is not int or episodes < 1:
-        raise ValueError(f"--episodes must be at least 1, got {episodes!r}")
-    if video:
-        check_video_path(video)
+    check_eval_args(episodes, video)
     agent, config = load_agent(path, env_id)
-    env = (_render_env if video else make_env)(config.env, config.max_episode_steps)
-    dims = (env.observation_space.shape[0], env.action_space.shape[0])
-    if dims != (agent.obs_dim, agent.act_dim):
-        env.close()
-        raise checkpoint.CheckpointError(f"{path} holds an agent for observation/action "
-                                         f"dimensions {(agent.obs_dim, agent.act_dim)}, but "
-                                         f"{config.env} has {dims}")
-    frames = [] if video else None
     try:
-        returns = deterministic_returns(agent, env, episodes, seed, frames)
+        return evaluate_loaded(path, agent, config, episodes, seed, video)
     except PolicyError as exc:
         raise PolicyError(f"{path}: {exc}") from None
-    finally:
-        env.close()
-    note = _write_video(video, frames) if video else None
-    return float(np.mean(returns)), float(np.std(returns)), returns, note

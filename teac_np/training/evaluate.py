@@ -125,13 +125,18 @@ def _render_env(env_id, max_steps):
                          "MUJOCO_GL to egl or osmesa.") from exc
 
 
-def evaluate_checkpoint(path, episodes=10, seed=12345, video=None, env_id=None):
-    """Returns ``(mean, std, returns, note)``; ``note`` says what happened to the video."""
+def check_eval_args(episodes, video):
+    """Refuse, before any file is read, an episode count or a video path that cannot work."""
     if type(episodes) is not int or episodes < 1:
         raise ValueError(f"--episodes must be at least 1, got {episodes!r}")
     if video:
         check_video_path(video)
-    agent, config = load_agent(path, env_id)
+
+
+def evaluate_loaded(path, agent, config, episodes, seed, video):
+    """The episodes of an agent loaded from ``path`` (any algorithm's: it needs ``act``,
+    ``obs_dim`` and ``act_dim``) on a new environment of its config, recording ``video``:
+    ``(mean, std, returns, note)``. A policy that cannot act raises its own error."""
     env = (_render_env if video else make_env)(config.env, config.max_episode_steps)
     env_dims = (env.observation_space.shape[0], env.action_space.shape[0])
     if env_dims != (agent.obs_dim, agent.act_dim):
@@ -142,14 +147,22 @@ def evaluate_checkpoint(path, episodes=10, seed=12345, video=None, env_id=None):
     frames = [] if video else None
     try:
         returns = deterministic_returns(agent, env, episodes, seed, frames)
-    except PolicyOutputError as exc:
-        largest = float(np.abs(agent.actor.flat).max())
-        raise checkpoint.CheckpointError(f"{path}: {exc}; its actor's weights are finite, "
-                                         f"the largest |weight| {largest:.3g}") from None
     finally:
         env.close()
     note = _write_video(video, frames) if video else None
     return float(np.mean(returns)), float(np.std(returns)), returns, note
+
+
+def evaluate_checkpoint(path, episodes=10, seed=12345, video=None, env_id=None):
+    """Returns ``(mean, std, returns, note)``; ``note`` says what happened to the video."""
+    check_eval_args(episodes, video)
+    agent, config = load_agent(path, env_id)
+    try:
+        return evaluate_loaded(path, agent, config, episodes, seed, video)
+    except PolicyOutputError as exc:
+        largest = float(np.abs(agent.actor.flat).max())
+        raise checkpoint.CheckpointError(f"{path}: {exc}; its actor's weights are finite, "
+                                         f"the largest |weight| {largest:.3g}") from None
 
 
 def _write_video(path, frames):
