@@ -194,10 +194,7 @@ def resume(run_dir, total_steps=None, env=None):
         trusted_env_id(config.env, env, f"{run_dir / 'config.json'}")
         checkpoint.check_meta(meta, config, path)
         trainer = PPOTrainer(config, run_dir)
-        for key, want in (("obs_dim", trainer.agent.obs_dim), ("act_dim", trainer.agent.act_dim)):
-            if meta.get(key) != want:
-                raise C.CheckpointError(f"{path} was written for {key}={meta.get(key)!r}, but "
-                                      f"{config.env} has {key}={want}")
+        rundir.check_dims(meta, path, config.env, trainer.agent.obs_dim, trainer.agent.act_dim)
         arrays, _ = C.load(path, checkpoint.expected_state(trainer))
         checkpoint.load(trainer, arrays, str(path))
         trainer.last_info = rundir.last_info(meta, path)

@@ -127,10 +127,16 @@ def check_meta(meta, config, path, obs_dim=None, act_dim=None):
     if meta.get("env") != config.env:
         raise CheckpointError(f"{path} records env {meta.get('env')!r}, config.json has "
                               f"{config.env!r}")
+    check_dims(meta, path, config.env, obs_dim, act_dim)
+
+
+def check_dims(meta, path, env, obs_dim=None, act_dim=None):
+    """Refuse a checkpoint whose recorded dimensions differ from the environment's (a
+    dimension given as None is not checked)."""
     for key, want in (("obs_dim", obs_dim), ("act_dim", act_dim)):
         if want is not None and meta.get(key) != want:
             raise CheckpointError(f"{path} was written for {key}={meta.get(key)!r}, but "
-                                  f"{config.env} has {key}={want}")
+                                  f"{env} has {key}={want}")
 
 
 def last_info(meta, path, arrays=None, config=None):
