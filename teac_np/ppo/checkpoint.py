@@ -28,12 +28,7 @@ from teac_np.training.envs import (
     set_rng_state_json,
 )
 from teac_np.training.ppo_config import LIMITS, ppo_from_dict
-from teac_np.training.provenance import (
-    code_commit,
-    environment,
-    recorded_commits,
-    recorded_environments,
-)
+from teac_np.training.provenance import write_run_config
 
 FLOATS = ("ep_return", "elapsed", "last_eval")
 NAN_BEFORE_FIRST_EVAL = {"loop.floats": [FLOATS.index("last_eval")]}
@@ -41,17 +36,8 @@ GENERATORS = ("batch_rng", "action_rng")
 
 
 def write_config(trainer):
-    """config.json: the config, the version, and the commits and environments of the run."""
-    path = trainer.out / "config.json"
-    commits = recorded_commits(trainer.out) if trainer.t > 0 else []
-    if (commit := code_commit()) is not None and commit not in commits:
-        commits.append(commit)
-    environments = recorded_environments(trainer.out) if trainer.t > 0 else []
-    if (here := environment()) not in environments:
-        environments.append(here)
-    data = {"config": trainer.config.to_dict(), "teac_np_version": __version__,
-            "code_commits": commits, "environments": environments}
-    path.write_text(json.dumps(data, indent=2) + "\n")
+    """config.json (:func:`provenance.write_run_config`)."""
+    write_run_config(trainer.out, trainer.config, resumed=trainer.t > 0)
 
 
 def state(trainer):

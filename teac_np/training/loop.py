@@ -10,7 +10,6 @@ actions, the training environment and the evaluation environment.
 
 from __future__ import annotations
 
-import json
 import signal
 import time
 from collections import deque
@@ -45,12 +44,7 @@ from teac_np.training.progress import (
     interval_columns,
     progress_bar,
 )
-from teac_np.training.provenance import (
-    code_commit,
-    environment,
-    recorded_commits,
-    recorded_environments,
-)
+from teac_np.training.provenance import write_run_config
 from teac_np.training.replay import ReplayBuffer
 
 # The loop's floats in a checkpoint (``loop.floats``), in order. The last evaluation's return
@@ -210,21 +204,8 @@ class Trainer:
                 "beta": f"{self.agent.beta:.3g}", "kl": f"{info.get('kl_exact', float('nan')):.2e}"}
 
     def _write_config(self):
-        """config.json: the config, the version, and every commit and environment (libraries,
-        CPU) the run was made with."""
-        path = self.out / "config.json"
-        # a resumed run keeps the commits it was made with
-        commits = recorded_commits(self.out) if self.t > 0 else []
-        commit = code_commit()
-        if commit is not None and commit not in commits:
-            commits.append(commit)
-        environments = recorded_environments(self.out) if self.t > 0 else []
-        here = environment()
-        if here not in environments:
-            environments.append(here)
-        data = {"config": self.config.to_dict(), "teac_np_version": __version__,
-                "code_commits": commits, "environments": environments}
-        path.write_text(json.dumps(data, indent=2) + "\n")
+        """config.json (:func:`provenance.write_run_config`)."""
+        write_run_config(self.out, self.config, resumed=self.t > 0)
 
     # --- checkpoints ---------------------------------------------------------------------
 

@@ -12,6 +12,8 @@ import json
 import subprocess
 from pathlib import Path
 
+from teac_np import __version__
+
 PACKAGE_DIR = Path(__file__).resolve().parents[1]
 
 
@@ -85,3 +87,20 @@ def _recorded(run_dir, key, kind):
         return [e for e in entries if isinstance(e, kind)]
     except (OSError, ValueError, AttributeError, TypeError):
         return []
+
+
+def write_run_config(out, config, resumed):
+    """``out/config.json``: the run's config, the package version, and every commit and
+    environment (libraries, CPU) the run was made with; a ``resumed`` run keeps the ones it
+    recorded before and adds this session's."""
+    commits = recorded_commits(out) if resumed else []
+    commit = code_commit()
+    if commit is not None and commit not in commits:
+        commits.append(commit)
+    environments = recorded_environments(out) if resumed else []
+    here = environment()
+    if here not in environments:
+        environments.append(here)
+    data = {"config": config.to_dict(), "teac_np_version": __version__,
+            "code_commits": commits, "environments": environments}
+    (Path(out) / "config.json").write_text(json.dumps(data, indent=2) + "\n")
