@@ -153,8 +153,9 @@ def test_eq45_actor_gradient_masks_the_log_std_clamp_of_the_s_rows():
 
 @pytest.mark.parametrize("variant, floor", [("teac", -5.0), ("paper", -20.0), ("sac", -20.0)])
 def test_the_teac_default_floors_the_policys_log_std_at_minus_5(variant, floor):
-    """TEAC's default clamps the log-std at −5 (stage 2's fix of the per-state collapse);
-    the paper as written and SAC keep the published code's −20.
+    """The `teac` preset (teac-floor) clamps the log-std at −5, the floor that stops the
+    per-state collapse (derivations/divergence.md); the paper as written and SAC keep the
+    published code's −20.
 
     Bug caught: the agent building its actor with the class's −20 instead of the config's
     floor, or the preset not reaching the agent.

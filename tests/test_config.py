@@ -52,8 +52,9 @@ def test_published_code_variant_sets_its_departures():
 
 
 def test_teac_is_the_papers_equations_with_adam_on_the_duals_and_a_log_std_floor():
-    """The default differs from the paper as written in the dual step (stage 1) and the
-    log-std floor (stage 2) only; `paper` keeps Eq. 49's plain step and the published −20."""
+    """`teac` (teac-floor) differs from `paper` (teac-paper) in the dual step (Adam on the
+    projected duals) and the log-std floor (−5) only; `paper` keeps Eq. 49's plain step and
+    the published −20."""
     teac, paper = make_config("teac").to_dict(), make_config("paper").to_dict()
     differ = {k for k in teac if teac[k] != paper[k]}
     assert differ == {"variant", "dual_optimizer", "log_std_min"}

@@ -61,16 +61,16 @@ def config_from_meta(meta, path="checkpoint", **overrides):
 
 
 def agent_state(arrays, fmt, agent):
-    """The agent's arrays of a checkpoint of format ``fmt``, in today's layout (for
-    ``TEACAgent.load_state``): a format-1 file's critic arrays are rearranged."""
+    """The agent's arrays of a checkpoint of format ``fmt``, in format 2's layout (what
+    ``TEACAgent.load_state`` takes): a format-1 file's critic arrays are rearranged."""
     return upgrade_format_1(arrays, agent.critic.net) if fmt == FORMAT_1 else arrays
 
 
 def upgrade_format_1(state, critic_net):
-    """A format-1 checkpoint's state with the critics' arrays in today's layout.
+    """A format-1 checkpoint's state with the critics' arrays in format 2's layout.
 
-    Format 1 laid each critic layer out as both members' W_i, then both b_i; now each
-    member's ``[W_i; b_i]`` is one block (``MLP.layout_views``). Values are unchanged.
+    Format 1 lays each critic layer out as both members' W_i, then both b_i; format 2 makes
+    each member's ``[W_i; b_i]`` one block (``MLP.layout_views``). Values are unchanged.
     """
     out = dict(state)
     for key in ("critic", "critic_target", "critic_opt.m", "critic_opt.v"):

@@ -21,10 +21,10 @@ ETA_RULES = ("constant", "more", "gac")
 
 # Settings each variant implies. A variant is a preset: fields named here are set by it.
 VARIANT_PRESETS = {
-    # TEAC's default: the paper's equations, with Adam on the projected duals (Eq. 47-49's
-    # gradients, a step that does not scale with one batch's KL; stage 1) and the policy's
-    # log-std floored at -5, which stops the per-state collapse that still reached the
-    # critic's target under Adam (stage 2; derivations/divergence.md)
+    # teac-floor: the paper's equations, with Adam on the projected duals (Eq. 47-49's
+    # gradients, a step that does not scale with one batch's KL) and the policy's log-std
+    # floored at -5, which stops the per-state collapse that still reached the critic's
+    # target under Adam (derivations/divergence.md; --log-std-min -20 gives teac-dual-adam)
     "teac": {"dual_optimizer": "adam", "log_std_min": -5.0},
     "paper": {},  # the paper exactly as written: Eq. 41 with one sample, Eq. 49's plain step
     # SAC with Haarnoja et al. (2018c)'s automatic temperature, the paper's SAC baseline: α ≡ 0
