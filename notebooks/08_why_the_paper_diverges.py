@@ -15,8 +15,8 @@
 # log-ratio, Eq. 49's plain gradient step on the duals) stopped on an overflow in seed 0
 # of Hopper-v5 at step 46,000. Runs are deterministic, so a replay is the run: the replay
 # below (`scripts/trace_target_terms.py`, committed as
-# `results/stage1/trace_paper_seed0_*.csv`) recorded every term of the critic target of
-# Eq. 41 for every update. This notebook reads that trace; it trains nothing.
+# `results/divergence_candidates/trace_paper_seed0_*.csv`) recorded every term of the critic
+# target of Eq. 41 for every update. This notebook reads that trace; it trains nothing.
 #
 # What it shows, step by step:
 # 1. the cascade of three updates in which the KL, the target and the critic loss explode;
@@ -43,10 +43,11 @@ from teac_np.core.optim import Adam
 
 setup_printing()
 ROOT = repo_root()
-STAGE1 = ROOT / "results" / "stage1"
+CANDIDATES = ROOT / "results" / "divergence_candidates"  # the divergence study's candidates
+FLOOR_REPLAYS = ROOT / "results" / "log_std_floor_replays"  # the replays behind the floor
 
 
-def read_trace(name, folder=STAGE1):
+def read_trace(name, folder=CANDIDATES):
     with open(folder / name, newline="") as fh:
         rows = list(csv.DictReader(fh))
     return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
@@ -161,19 +162,19 @@ savefig(fig, "08_dual_step.png")
 # ## 5. `teac-dual-adam` meets the same spike: Adam goes deaf
 #
 # `teac-dual-adam` (the paper's equations with Adam on the duals, log-std ≥ −20) finishes
-# every run. But in stage 2 its seed 0 on Hopper reached a batch exact KL of 1.7e10 near
-# step 70,000. `results/stage2/` holds a replay of that run, of `sac` seed 0 and of the same
-# TEAC with the log-std floored at −5 (blocks of 50 updates: the largest critic loss, the
-# smallest log-std, the mean α of each block). The cell below reads them and shows the
-# same collapse (log-std near the −20 clamp, a critic loss far above SAC's worst), α
-# standing still after it, and neither under the floor.
+# every run. But in Figure 1 its seed 0 on Hopper reached a batch exact KL of 1.7e10 near
+# step 70,000. `results/log_std_floor_replays/` holds a replay of that run, of `sac-eq48`
+# seed 0 and of `teac-floor`, the same TEAC with the log-std floored at −5 (blocks of 50
+# updates: the largest critic loss, the smallest log-std, the mean α of each block). The
+# cell below reads them and shows the same collapse (log-std near the −20 clamp, a critic
+# loss far above SAC's worst), α standing still after it, and neither under the floor.
 
 # %%
-STAGE2 = ROOT / "results" / "stage2"
-teac = read_trace("trace_teac_seed0_blocks.csv", STAGE2)
-sac = read_trace("trace_sac_seed0_blocks.csv", STAGE2)
-floor = read_trace("trace_teac_floor5_seed0_blocks.csv", STAGE2)
-for name, t in (("teac, log-std ≥ −20", teac), ("sac", sac), ("teac, log-std ≥ −5", floor)):
+teac = read_trace("trace_teac_seed0_blocks.csv", FLOOR_REPLAYS)  # teac-dual-adam
+sac = read_trace("trace_sac_seed0_blocks.csv", FLOOR_REPLAYS)  # sac-eq48
+floor = read_trace("trace_teac_floor5_seed0_blocks.csv", FLOOR_REPLAYS)  # teac-floor
+for name, t in (("teac-dual-adam, log-std ≥ −20", teac), ("sac-eq48", sac),
+                ("teac-floor, log-std ≥ −5", floor)):
     print(f"{name}: largest critic loss of one update {t['critic_loss'].max():.3g}, "
           f"smallest log-std {t['logstd_min'].min():.2f}, largest exact KL at s' "
           f"{t['kl_s2_max'].max():.3g}")
@@ -183,19 +184,19 @@ for lo, hi in ((60_000, 69_000), (70_500, 71_050)):
     print(f"updates {lo:,}-{hi:,}: α moves {block_moves[keep].mean():.2g} per block of 50 "
           "(the CSV keeps 6 digits: below 1e-5 prints as 0)")
 fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 3.5))
-ax1.semilogy(teac["step"], teac["critic_loss"], label="teac, log-std ≥ −20", lw=0.8)
-ax1.semilogy(sac["step"], sac["critic_loss"], label="sac", lw=0.8)
-ax1.semilogy(floor["step"], floor["critic_loss"], label="teac, log-std ≥ −5", lw=0.8)
+ax1.semilogy(teac["step"], teac["critic_loss"], label="teac-dual-adam (log-std ≥ −20)", lw=0.8)
+ax1.semilogy(sac["step"], sac["critic_loss"], label="sac-eq48", lw=0.8)
+ax1.semilogy(floor["step"], floor["critic_loss"], label="teac-floor (log-std ≥ −5)", lw=0.8)
 ax1.set_xlabel("environment step")
 ax1.set_title("largest critic loss per block of 50 updates")
 ax1.legend()
-ax2.plot(teac["step"], teac["alpha"], label="log-std ≥ −20")
-ax2.plot(floor["step"], floor["alpha"], label="log-std ≥ −5")
+ax2.plot(teac["step"], teac["alpha"], label="teac-dual-adam (log-std ≥ −20)")
+ax2.plot(floor["step"], floor["alpha"], label="teac-floor (log-std ≥ −5)")
 ax2.set_xlabel("environment step")
-ax2.set_title("teac: α (mean per block)")
+ax2.set_title("α (mean per block)")
 ax2.legend()
 fig.tight_layout()
-savefig(fig, "08_default_spike.png")
+savefig(fig, "08_dual_adam_spike.png")
 
 # %% [markdown]
 # Why α stops: Adam divides the step by √v, a running mean of the squared gradient with
@@ -225,10 +226,11 @@ for lo, hi in ((0, 5_000), (5_500, 6_000), (30_000, 31_000), (54_000, 55_000)):
 # * Run the trace yourself: `python scripts/trace_target_terms.py trace.npz 0 26000
 #   --variant paper` replays the paper's seed 0 to just past the spike (a few minutes) and
 #   records the same columns.
-# * Trace `--variant paper --target-kl exact` (stage 1's exact-KL candidate): the
+# * Trace `--variant paper --target-kl exact` (the candidate `exact-kl`): the
 #   closed-form KL in the target removes the calm-time noise of part 2, but not the spike,
 #   which is in the exact KL itself.
-# * Compare the stage-1 candidates: `teac-np summarize results/stage1 --by label`.
+# * Compare the divergence study's candidates: `teac-np summarize
+#   results/divergence_candidates/sweep --by label`.
 # * Replay `teac-dual-adam` to its spike: `python scripts/trace_target_terms.py teac.npz 0
 #   72000 --log-std-min -20` (about ten minutes), and look for the states whose log-std
 #   collapses; without the flag the replay is `teac-floor`, which floors it at −5.

@@ -42,7 +42,7 @@ def test_refresh_replaces_a_marked_table_and_names_a_missing_one(tmp_path):
 
 
 def _held(*paths):
-    """The paths that hold a run: scripts/stage2_figures.sh passes only those (a sweep's
+    """The paths that hold a run: scripts/figures_and_tables.sh passes only those (a sweep's
     directory is collected before its first run finishes)."""
     return [p for p in paths if next(p.rglob("progress.csv"), None) is not None]
 
@@ -55,9 +55,10 @@ FIGURE4 = [R / "figure1_walker_cheetah" / "env=HalfCheetah-v5" / "variant=sac",
            R / "figure1_walker_cheetah_floor" / "env=HalfCheetah-v5", R / "figure4_halfcheetah_tau"]
 FIGURE4_BY = ["variant", "tau"]
 FLOOR_TAU = [R / "probe_log_std_floor" / f"seed={k}" for k in range(3)]
-STAGE2 = {  # the committed table, and the call scripts/stage2_figures.sh makes for it
+TABLES = {  # each committed table, and the call scripts/figures_and_tables.sh makes for it
     "summary.md": lambda: summarize([R / "hopper"]),
-    "stage1.md": lambda: summarize([R / "stage1" / "sweep"], ["label"]),
+    "divergence_candidates.md": lambda: summarize([R / "divergence_candidates" / "sweep"],
+                                                  ["label"]),
     "figure1.md": lambda: summarize(_held(*FIGURE1), FIGURE1_BY,
                                     "variant=sac, log_std_min=-20.0"),
     "figure1_binds.md": lambda: binds(_held(*FIGURE1), FIGURE1_BY),
@@ -78,10 +79,10 @@ STAGE2 = {  # the committed table, and the call scripts/stage2_figures.sh makes 
 }
 
 
-@pytest.mark.parametrize("table", sorted(STAGE2))
-def test_a_committed_stage2_table_is_what_its_command_prints_from_the_committed_csvs(table):
+@pytest.mark.parametrize("table", sorted(TABLES))
+def test_a_committed_table_is_what_its_command_prints_from_the_committed_csvs(table):
     path = R / table
     if not path.exists():
         pytest.skip(f"results/{table} is not made yet (its runs are still to come)")
-    assert path.read_text().strip() == STAGE2[table]().strip(), (
-        f"results/{table} is not what its command prints: run bash scripts/stage2_figures.sh")
+    assert path.read_text().strip() == TABLES[table]().strip(), (
+        f"results/{table} is not what its command prints: run bash scripts/figures_and_tables.sh")

@@ -1,8 +1,9 @@
 #!/bin/bash
-# The figures and tables of stage 2 (issue: does TEAC beat SAC?), from the committed CSVs.
-#   bash scripts/stage2_figures.sh
-# Figure 2's tau = 0.005 is Figure 1's teac runs of seeds 0-2 (stage 1's default, log-std
-# >= -20), Figure 3's constant rule is Figure 2's tau = 0.1, and Figure 1's default (log-std
+# The figures and tables of Figures 1-4 (does TEAC beat SAC?) and the tables of the first
+# runs and of the divergence study's candidates, from the committed CSVs.
+#   bash scripts/figures_and_tables.sh
+# Figure 2's tau = 0.005 is Figure 1's teac runs of seeds 0-2 (teac-dual-adam, log-std
+# >= -20), Figure 3's constant rule is Figure 2's tau = 0.1, and Figure 1's teac-floor (log-std
 # >= -5) is the floor probe on Hopper and figure1_walker_cheetah_floor elsewhere; each part is
 # drawn from the runs committed so far, and a table is replaced only when its command succeeds.
 set -euo pipefail
@@ -35,7 +36,7 @@ if [ -n "$figure1" ]; then
     --versus "variant=sac, log_std_min=-20.0"
   table $R/figure1_binds.md teac-np binds $figure1 --by variant log_std_min
 fi
-if [ -n "$floor" ]; then  # the default chosen again: stage 1's default against the floor
+if [ -n "$floor" ]; then  # the choice of the floor: teac-dual-adam against teac-floor
   table $R/default_floor.md teac-np summarize $R/figure1_hopper/variant=teac $floor \
     --by log_std_min --versus log_std_min=-20.0
   table $R/default_floor_binds.md teac-np binds $R/figure1_hopper/variant=teac $floor \
@@ -62,12 +63,12 @@ figure3() {  # figure3 SWEEP CONSTANT_RUNS...: Figure 3 from SWEEP, the constant
 
 figure2 figure2_tau figure2_binds $default_tau
 figure3 figure3_eta $constant
-# Figures 2 and 3 again with the floor default: tau = 0.005 is the probe's seeds 0-2, and the
+# Figures 2 and 3 again with teac-floor: tau = 0.005 is the probe's seeds 0-2, and the
 # constant rule is figure2_tau_floor's tau = 0.1
 figure2 figure2_tau_floor figure2_floor_binds $(with_runs $R/probe_log_std_floor/seed=0 \
   $R/probe_log_std_floor/seed=1 $R/probe_log_std_floor/seed=2)
 figure3 figure3_eta_floor $(with_runs $R/figure2_tau_floor/tau=0.1)
-# the paper's tuned tau for HalfCheetah-v5 (its Figure 4: tau = 0.5) beside Figure 1's default
+# the paper's tuned tau for HalfCheetah-v5 (its Figure 4: tau = 0.5) beside Figure 1's teac-floor
 # (tau = 0.005) and sac on the same seeds
 tuned=$(with_runs $R/figure4_halfcheetah_tau)
 if [ -n "$tuned" ]; then
@@ -77,7 +78,8 @@ if [ -n "$tuned" ]; then
     --versus "variant=sac, tau=0.005"
   table $R/figure4_halfcheetah_binds.md teac-np binds $cheetah $tuned --by variant tau
 fi
-# the earlier results' tables, printed again so that every table has today's columns
+# the first runs' and the divergence study's tables, printed again by the same summarize as
+# the others, so that every table has the same columns
 table $R/summary.md teac-np summarize $R/hopper
-table $R/stage1.md teac-np summarize $R/stage1/sweep --by label
+table $R/divergence_candidates.md teac-np summarize $R/divergence_candidates/sweep --by label
 python scripts/refresh_tables.py
