@@ -13,6 +13,7 @@ import sys
 import numpy as np
 
 from teac_np.bench import peers as bench_peers
+from teac_np.cli_args import OneLineParser
 from teac_np.core.agent import TEACAgent
 from teac_np.training.config import make_config
 
@@ -40,7 +41,9 @@ def check(res, settings, actor, critic):
     return problems
 
 
-def main():
+def main(argv=None):
+    OneLineParser(prog="python scripts/bench_peers_check.py",
+                  description=__doc__.splitlines()[0]).parse_args(argv)
     settings, actor, critic = expected()
     status = 0
     for peer in bench_peers.PEERS:

@@ -17,6 +17,7 @@ import shutil
 import sys
 from pathlib import Path
 
+from teac_np.cli_args import OneLineParser
 from teac_np.training.provenance import environment, recorded_environments
 
 
@@ -42,6 +43,16 @@ def collect(sweep_dir, dest):
     return copied
 
 
-if __name__ == "__main__":
-    for line in collect(*sys.argv[1:3]):
+def main(argv=None):
+    parser = OneLineParser(prog="python scripts/collect_sweep.py",
+                           description=__doc__.splitlines()[0])
+    parser.add_argument("sweep_dir", metavar="SWEEP_DIR", help="the sweep (its sweep.json)")
+    parser.add_argument("dest", metavar="DEST_DIR", help="where the results are copied")
+    args = parser.parse_args(argv)
+    for line in collect(args.sweep_dir, args.dest):
         print(line)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

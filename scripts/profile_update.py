@@ -13,13 +13,13 @@ act 3 (Hopper's sizes).
 
 from __future__ import annotations
 
-import argparse
 import os
 import time
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from teac_np.cli_args import OneLineParser
 from teac_np.core.agent import TEACAgent
 from teac_np.training.config import make_config
 
@@ -85,13 +85,14 @@ def time_act(agent, rng, calls=2000):
     return out
 
 
-def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv=None):
+    parser = OneLineParser(prog="python scripts/profile_update.py",
+                           description=__doc__.splitlines()[0])
     parser.add_argument("--updates", type=int, default=300)
     parser.add_argument("--batch", type=int, default=100)
     parser.add_argument("--hidden", type=int, nargs="+", default=[256, 256])
     parser.add_argument("--seed", type=int, default=0)
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     config = make_config(hidden=tuple(args.hidden), batch_size=args.batch)
     rng = np.random.default_rng(args.seed)
     batches = make_batches(rng, args.batch, 50)

@@ -24,6 +24,10 @@ try:
 except ImportError:  # the layout before the subpackages
     from teac_np.agent import TEACAgent
     from teac_np.config import make_config
+try:
+    from teac_np.cli_args import OneLineParser
+except ImportError:  # a commit before it: argparse's own errors
+    from argparse import ArgumentParser as OneLineParser
 
 CASES = {
     "teac": {}, "sac-eq48": {"variant": "sac", "dual_param": "direct", "dual_optimizer": "sgd"},
@@ -74,16 +78,19 @@ def collect():
     return arrays
 
 
-def main(argv):
-    if len(argv) != 2 or argv[0] not in ("save", "compare"):
-        print(__doc__)
-        return 2
+def main(argv=None):
+    parser = OneLineParser(prog="python scripts/reference_arrays.py",
+                           description=__doc__.splitlines()[0])
+    parser.add_argument("action", choices=("save", "compare"), metavar="save|compare",
+                        help="save the arrays to REF.npz, or compare them with its arrays")
+    parser.add_argument("ref", metavar="REF.npz")
+    args = parser.parse_args(argv)
     arrays = collect()
-    if argv[0] == "save":
-        np.savez(argv[1], **arrays)
-        print(f"saved {len(arrays)} arrays to {argv[1]}")
+    if args.action == "save":
+        np.savez(args.ref, **arrays)
+        print(f"saved {len(arrays)} arrays to {args.ref}")
         return 0
-    ref = np.load(argv[1])
+    ref = np.load(args.ref)
     renamed = {f"{old}/": f"{new}/" for new, old in FORMER_NAMES.items()}
     if not any(k.startswith(tuple(renamed)) for k in ref.files):  # saved after the rename
         renamed = {}
@@ -105,7 +112,7 @@ def main(argv):
             worst[case] = max(worst.get(case, 0.0), diff)
     new_cases = sorted({k.split("/")[0] for k in arrays if k not in compared})
     if new_cases:
-        print(f"cases with no reference in {argv[1]} (not compared): {', '.join(new_cases)}")
+        print(f"cases with no reference in {args.ref} (not compared): {', '.join(new_cases)}")
     for case, diff in sorted(worst.items()):
         print(f"{case}: largest difference {diff:.3e}")
     print(f"{len(ref.files) - unequal} of {len(ref.files)} reference arrays equal")

@@ -14,6 +14,8 @@ import re
 import sys
 from pathlib import Path
 
+from teac_np.cli_args import OneLineParser
+
 ROOT = Path(__file__).resolve().parents[1]
 READMES = (ROOT / "README.md", ROOT / "results" / "README.md",
            ROOT / "derivations" / "divergence.md")
@@ -41,7 +43,9 @@ def refresh(text, tables_dir):
     return MARKED.sub(replace, text), missing
 
 
-def main():
+def main(argv=None):
+    OneLineParser(prog="python scripts/refresh_tables.py",
+                  description="put results/NAME.md tables into the READMEs").parse_args(argv)
     status = 0
     for readme in READMES:
         text, missing = refresh(readme.read_text(), ROOT / "results")

@@ -14,7 +14,6 @@ notebook whose recorded hash is not its source's is stale.
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import os
 import sys
@@ -23,6 +22,8 @@ from pathlib import Path
 
 import jupytext
 import nbformat
+
+from teac_np.cli_args import OneLineParser
 
 NOTEBOOK_DIR = Path(__file__).resolve().parents[1] / "notebooks"
 KERNEL = "python3"
@@ -126,7 +127,8 @@ def sync(check=False, directory=NOTEBOOK_DIR, small=False, force=False, names=No
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = OneLineParser(prog="python scripts/sync_notebooks.py",
+                           description=__doc__.splitlines()[0])
     parser.add_argument("--check", action="store_true",
                         help="write nothing; exit with status 1 if any .ipynb is stale")
     parser.add_argument("--small", action="store_true",

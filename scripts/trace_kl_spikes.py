@@ -7,11 +7,12 @@ This is how results/teac_seed0_kl_spikes.log was made (STEPS 30000, SEED 0).
 import sys
 import tempfile
 
+from teac_np.cli_args import OneLineParser
 from teac_np.training import loop as T
 from teac_np.training.config import make_config
 
 
-def main(steps, seed):
+def trace(steps, seed):
     cfg = make_config("paper", seed=seed, total_steps=steps)
     trainer = T.Trainer(cfg, tempfile.mkdtemp(prefix="teac_trace_"))
     agent = trainer.agent
@@ -32,5 +33,15 @@ def main(steps, seed):
     trainer.run(progress=False)
 
 
+def main(argv=None):
+    parser = OneLineParser(prog="python scripts/trace_kl_spikes.py",
+                           description="replay a TEAC run and print its KL and α spikes")
+    parser.add_argument("steps", type=int, metavar="STEPS", help="environment steps to replay")
+    parser.add_argument("seed", type=int, nargs="?", default=0, metavar="SEED")
+    args = parser.parse_args(argv)
+    trace(args.steps, args.seed)
+    return 0
+
+
 if __name__ == "__main__":
-    main(int(sys.argv[1]), int(sys.argv[2]) if len(sys.argv) > 2 else 0)
+    sys.exit(main())

@@ -29,6 +29,7 @@ import tempfile
 import numpy as np
 
 from teac_np.cli import _config_from_args, build_parser
+from teac_np.cli_args import OneLineParser
 from teac_np.core import distributions as dist
 from teac_np.core import losses
 from teac_np.training.loop import Trainer, TrainingError
@@ -140,19 +141,35 @@ def export(trace_path, prefix, first, last, block=50):
     _write_csv(f"{prefix}_blocks.csv", rows)
 
 
-def main(argv):
+PROG = "python scripts/trace_target_terms.py"
+
+
+def main(argv=None):
+    argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["export"]:
-        _, trace_path, prefix, first, last = argv
-        return export(trace_path, prefix, int(first), int(last))
-    out, seed, steps, *flags = argv
-    args = build_parser().parse_args(["train", "--out", "unused", "--seed", seed, "--steps",
-                                      steps, *flags])
-    config = _config_from_args(args)
+        parser = OneLineParser(prog=f"{PROG} export", description="a trace's updates as CSV")
+        parser.add_argument("trace_path", metavar="TRACE.npz")
+        parser.add_argument("prefix", metavar="PREFIX")
+        parser.add_argument("first", type=int, metavar="FIRST", help="first update exported")
+        parser.add_argument("last", type=int, metavar="LAST", help="last update exported")
+        args = parser.parse_args(argv[1:])
+        return export(args.trace_path, args.prefix, args.first, args.last)
+    parser = OneLineParser(prog=PROG, description="replay a run, recording Eq. 41's terms; "
+                           "flags after STEPS are teac-np train's (--target-kl exact)")
+    parser.add_argument("out", metavar="OUT.npz")
+    parser.add_argument("seed", type=int, metavar="SEED")
+    parser.add_argument("steps", type=int, metavar="STEPS")
+    args, flags = parser.parse_known_args(argv)  # flags: teac-np train's (--target-kl exact)
+    train = build_parser()
+    train.prog = PROG  # a flag train does not know is this script's error
+    config = _config_from_args(train.parse_args(["train", "--out", "unused", "--seed",
+                                                 str(args.seed), "--steps", str(args.steps),
+                                                 *flags]))
     table, ended = trace(config, tempfile.mkdtemp(prefix="teac_trace_"))
-    np.savez_compressed(out, table=table, columns=np.array(COLUMNS), ended=np.array(ended),
+    np.savez_compressed(args.out, table=table, columns=np.array(COLUMNS), ended=np.array(ended),
                         config=np.array(str(config.to_dict())))
-    print(f"{out}: {len(table)} updates; {ended}")
+    print(f"{args.out}: {len(table)} updates; {ended}")
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    sys.exit(main())

@@ -17,6 +17,7 @@ import sys
 import typing
 
 from teac_np import __version__
+from teac_np.cli_args import OneLineParser
 from teac_np.training.config import VARIANTS, TEACConfig, field_docs, make_config
 from teac_np.training.ppo_config import PPO_VARIANTS, PPOConfig, algo_of, make_ppo_config
 from teac_np.training.progress import EXIT_STOPPED
@@ -92,7 +93,7 @@ def build_parser(argv=None):
 
     algo = _algo_in(argv)
 
-    parser = argparse.ArgumentParser(prog="teac-np", description=DESCRIPTION)
+    parser = OneLineParser(prog="teac-np", description=DESCRIPTION)
     parser.add_argument("--version", action="version", version=f"teac-np {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -160,7 +161,6 @@ def build_parser(argv=None):
     summ.add_argument("--marks", nargs="+", metavar="STEP", default=None,
                       help="the return columns: the last evaluation at or before each STEP, "
                       "e.g. 100000 1e6 (default: 50000 100000)")
-    _one_line_errors(summ)
 
     binds = sub.add_parser("binds", help="does the trust region bind? (Markdown table)")
     binds.add_argument("runs", nargs="+", metavar="DIR", help="run directories or sweeps")
@@ -170,14 +170,6 @@ def build_parser(argv=None):
 
     sub.add_parser("gradcheck", help="print the gradient-check report")
     return parser
-
-
-def _one_line_errors(parser):
-    """Argparse's errors in ``parser`` (e.g. ``--window`` given one step) as one line, no
-    usage block, exit 2."""
-    def error(message):
-        parser.exit(2, f"{parser.prog}: error: {' '.join(message.split())}\n")
-    parser.error = error
 
 
 def _config_from_args(args):

@@ -75,6 +75,6 @@ def test_report_exit_status_is_one_when_a_check_fails(monkeypatch, capsys):
     bad = CheckResult("broken d_W", (2, 2), 3e-2, (0, 1), 1e-6)
     good = CheckResult("fine d_b", (2,), 1e-9, (0,), 1e-6)
     monkeypatch.setattr(gradcheck_suite, "run_all", lambda seed=0: [good, bad])
-    assert report.main() == 1
+    assert report.main([]) == 1
     out = capsys.readouterr().out
     assert "FAIL" in out and "1 passed, 1 failed" in out

@@ -5,6 +5,8 @@ Issue 10, defects 5 and 6: through the real command line, no traceback, a non-ze
 
 from __future__ import annotations
 
+import importlib
+
 import numpy as np
 import pytest
 import test_run_integrity
@@ -110,3 +112,105 @@ def test_eval_video_errors_through_the_cli(run, tmp_path, video, words):
     assert "return over" not in out
     code, _, err = run_cli("eval", run / "checkpoint.npz", "--episodes", "0")
     assert code == 2 and "--episodes: must be at least 1" in err
+
+
+# Every command line's argument errors (OneLineParser, teac_np/cli_args.py): one line, no
+# usage block. Each entry: (program name, the module or script holding main, argv); every
+# argv is a bad command line: an unknown flag next to the required arguments, or required
+# arguments left out.
+TEAC_NP = "teac_np.cli"
+BAD_COMMAND_LINES = [
+    ("teac-np", TEAC_NP, ["--bogus", "gradcheck"]),
+    ("teac-np", TEAC_NP, []),
+    ("teac-np", TEAC_NP, ["train", "--out", "r", "--bogus"]),
+    ("teac-np", TEAC_NP, ["train", "--algo", "ppo", "--out", "r", "--bogus"]),
+    ("teac-np train", TEAC_NP, ["train", "--tau", "x"]),
+    ("teac-np", TEAC_NP, ["eval", "ck.npz", "--bogus"]),
+    ("teac-np eval", TEAC_NP, ["eval"]),
+    ("teac-np", TEAC_NP, ["plot", "r", "--out", "f.png", "--bogus"]),
+    ("teac-np plot", TEAC_NP, ["plot", "r"]),
+    ("teac-np", TEAC_NP, ["bench", "--bogus"]),
+    ("teac-np", TEAC_NP, ["sweep", "s.toml", "--out", "d", "--bogus"]),
+    ("teac-np sweep", TEAC_NP, ["sweep"]),
+    ("teac-np", TEAC_NP, ["summarize", "r", "--bogus"]),
+    ("teac-np summarize", TEAC_NP, ["summarize"]),
+    ("teac-np summarize", TEAC_NP, ["summarize", "r", "--window", "1"]),
+    ("teac-np", TEAC_NP, ["binds", "r", "--bogus"]),
+    ("teac-np binds", TEAC_NP, ["binds"]),
+    ("teac-np", TEAC_NP, ["gradcheck", "--bogus"]),
+    ("teac-np bench", "teac_np.bench.speed", ["--bogus"]),
+    ("teac-np bench", "teac_np.bench.speed", ["--concurrent", "2"]),
+    ("python -m teac_np.bench.peer_train", "teac_np.bench.peer_train",
+     ["--algo", "sac", "--out", "r", "--bogus"]),
+    ("python -m teac_np.bench.peer_train", "teac_np.bench.peer_train", []),
+    ("python -m teac_np.bench.sb3_sac", "teac_np.bench.sb3_sac", ["--bogus"]),
+    ("python -m teac_np.bench.peers", "teac_np.bench.peers", ["--peer", "sb3", "--bogus"]),
+    ("python -m teac_np.bench.peers", "teac_np.bench.peers", []),
+    ("python -m teac_np.bench.concurrent", "teac_np.bench.concurrent",
+     ["--worker", "--bogus"]),
+    ("python -m teac_np.bench.concurrent", "teac_np.bench.concurrent", []),
+    ("python -m teac_np.bench.ppo_speed", "teac_np.bench.ppo_speed", ["--bogus"]),
+    ("python -m teac_np.checks.report", "teac_np.checks.report", ["--bogus"]),
+    ("python scripts/sync_notebooks.py", "scripts/sync_notebooks", ["--bogus"]),
+    ("python scripts/profile_update.py", "scripts/profile_update", ["--bogus"]),
+    ("python scripts/refresh_tables.py", "scripts/refresh_tables", ["--bogus"]),
+    ("python scripts/bench_peers_check.py", "scripts/bench_peers_check", ["--bogus"]),
+    ("python scripts/reference_arrays.py", "scripts/reference_arrays",
+     ["save", "r.npz", "--bogus"]),
+    ("python scripts/reference_arrays.py", "scripts/reference_arrays", ["save"]),
+    ("python scripts/collect_sweep.py", "scripts/collect_sweep", ["s", "d", "--bogus"]),
+    ("python scripts/collect_sweep.py", "scripts/collect_sweep", ["s"]),
+    ("python scripts/trace_kl_spikes.py", "scripts/trace_kl_spikes", ["10", "--bogus"]),
+    ("python scripts/trace_kl_spikes.py", "scripts/trace_kl_spikes", []),
+    ("python scripts/trace_target_terms.py", "scripts/trace_target_terms",
+     ["o.npz", "0", "10", "--bogus"]),
+    ("python scripts/trace_target_terms.py", "scripts/trace_target_terms", ["o.npz", "0"]),
+    ("python scripts/trace_target_terms.py export", "scripts/trace_target_terms",
+     ["export", "t.npz", "p", "1", "2", "--bogus"]),
+    ("python scripts/trace_target_terms.py export", "scripts/trace_target_terms",
+     ["export", "t.npz"]),
+]
+
+
+def _main_of(where):
+    """The ``main`` of a module (dotted name) or of ``scripts/NAME``."""
+    if where.startswith("scripts/"):
+        from helpers_scripts import load_script
+
+        return load_script(where.removeprefix("scripts/")).main
+    return importlib.import_module(where).main
+
+
+@pytest.mark.parametrize("prog, where, argv", BAD_COMMAND_LINES,
+                         ids=[f"{w}:{' '.join(a)}" for _, w, a in BAD_COMMAND_LINES])
+def test_a_bad_command_line_is_one_line_naming_the_program(capsys, tmp_path, monkeypatch,
+                                                            prog, where, argv):
+    monkeypatch.chdir(tmp_path)  # nothing an entry point might write lands in the clone
+    main = _main_of(where)
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    err = capsys.readouterr().err
+    assert_one_line_error(exit_info.value.code, err)
+    assert err.startswith(f"{prog}: error: ") and "usage:" not in err, err
+    if "--bogus" in argv:
+        assert "--bogus" in err, err
+
+
+@pytest.mark.parametrize("argv", [["--help"], ["sweep", "--help"], ["train", "--algo", "ppo",
+                                                                   "--help"]])
+def test_help_is_still_argparse_usage_and_exit_0(capsys, argv):
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(argv)
+    out = capsys.readouterr().out
+    assert exit_info.value.code == 0 and out.startswith("usage: teac-np"), out
+
+
+def test_every_command_and_script_has_a_bad_command_line_above():
+    """A subcommand of teac-np or a script added later must join BAD_COMMAND_LINES."""
+    from pathlib import Path
+
+    sub = next(a for a in cli.build_parser()._actions if a.dest == "command")
+    tried = {argv[0] for _, where, argv in BAD_COMMAND_LINES if where == TEAC_NP and argv}
+    assert set(sub.choices) <= tried, sorted(set(sub.choices) - tried)
+    scripts = {f"scripts/{p.stem}" for p in (Path(__file__).parents[1] / "scripts").glob("*.py")}
+    assert scripts <= {where for _, where, _ in BAD_COMMAND_LINES}

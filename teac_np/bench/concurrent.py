@@ -158,10 +158,11 @@ def run(n, steps, seed=0, peers=True):
 
 
 def main(argv=None):
-    import argparse
+    from teac_np.cli_args import OneLineParser
 
-    parser = argparse.ArgumentParser(description="one timed teac-np loop (a child of "
-                                     "teac-np bench --concurrent)")
+    parser = OneLineParser(prog="python -m teac_np.bench.concurrent",
+                           description="one timed teac-np loop (a child of "
+                           "teac-np bench --concurrent)")
     parser.add_argument("--worker", action="store_true", required=True)
     parser.add_argument("--steps", type=int, default=2000)
     parser.add_argument("--seed", type=int, default=0)

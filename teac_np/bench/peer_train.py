@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from teac_np import __version__
+from teac_np.cli_args import OneLineParser
 from teac_np.training.envs import EnvError, make_env
 from teac_np.training.evaluate import deterministic_returns
 from teac_np.training.progress import CSV_COLUMNS, append_row
@@ -186,8 +187,8 @@ def _positive(text):
 
 
 def build_parser():
-    p = argparse.ArgumentParser(prog="python -m teac_np.bench.peer_train",
-                                description=__doc__.splitlines()[0])
+    p = OneLineParser(prog="python -m teac_np.bench.peer_train",
+                      description=__doc__.splitlines()[0])
     p.add_argument("--algo", choices=sorted(ALGOS), required=True)
     p.add_argument("--out", required=True, metavar="RUN_DIR")
     p.add_argument("--env", default="Hopper-v5")

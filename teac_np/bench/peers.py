@@ -13,7 +13,6 @@ the first call) and stops when ``learn`` ends. The child's last line is one JSON
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import subprocess
@@ -21,6 +20,8 @@ import sys
 import time
 
 import numpy as np
+
+from teac_np.cli_args import OneLineParser
 
 PEERS = {"sb3": "stable_baselines3", "sbx": "sbx"}
 INSTALL_HINT = 'pip install -e ".[bench]"'
@@ -282,7 +283,8 @@ def print_peers(peers, teac_steps_per_s, teac_params, steps):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = OneLineParser(prog="python -m teac_np.bench.peers",
+                           description=__doc__.splitlines()[0])
     parser.add_argument("--peer", choices=sorted(PEERS), required=True)
     parser.add_argument("--threads", type=int, choices=(1, 2), default=1)
     parser.add_argument("--steps", type=int, default=2000, help="timed environment steps")

@@ -17,6 +17,7 @@ import tempfile
 import time
 
 from teac_np.bench.peers import missing_modules
+from teac_np.cli_args import OneLineParser
 
 ENV_ID = "Hopper-v5"
 N_STEPS = 2048
@@ -91,9 +92,22 @@ def print_ppo(rollouts, seed):
     return ours, theirs
 
 
-if __name__ == "__main__":
-    if sys.argv[1:2] == ["--sb3"]:
-        rate = measure_sb3(int(sys.argv[2]), int(sys.argv[3]))
-        print(json.dumps({"steps_per_s": rate}))
+def main(argv=None):
+    """``ROLLOUTS [SEED]``: the PPO section; ``--sb3 ROLLOUTS SEED``: SB3's rate as JSON (the
+    child process of :func:`sb3_in_subprocess`)."""
+    parser = OneLineParser(prog="python -m teac_np.bench.ppo_speed",
+                           description="env-steps/s of our PPO and SB3's PPO")
+    parser.add_argument("--sb3", action="store_true",
+                        help="time SB3's PPO alone and print its rate as JSON")
+    parser.add_argument("rollouts", type=int, nargs="?", default=2)
+    parser.add_argument("seed", type=int, nargs="?", default=0)
+    args = parser.parse_args(argv)
+    if args.sb3:
+        print(json.dumps({"steps_per_s": measure_sb3(args.rollouts, args.seed)}))
     else:
-        print_ppo(int(sys.argv[1]) if len(sys.argv) > 1 else 2, 0)
+        print_ppo(args.rollouts, args.seed)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

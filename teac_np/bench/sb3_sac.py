@@ -26,11 +26,11 @@ with every choice matched and with each of teac-np's own choices kept.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 
 import numpy as np
 
+from teac_np.cli_args import OneLineParser
 from teac_np.core.agent import TEACAgent
 from teac_np.training.config import make_config
 
@@ -193,7 +193,8 @@ SETTINGS = {
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = OneLineParser(prog="python -m teac_np.bench.sb3_sac",
+                           description=__doc__.splitlines()[0])
     parser.add_argument("--updates", type=int, default=100)
     args = parser.parse_args(argv)
     marks = (1, args.updates)

@@ -23,6 +23,7 @@ from threadpoolctl import threadpool_info, threadpool_limits
 from teac_np.bench import floor as bench_floor
 from teac_np.bench import peers as bench_peers
 from teac_np.bench import ppo_speed as bench_ppo
+from teac_np.cli_args import OneLineParser
 from teac_np.core.agent import TEACAgent
 from teac_np.training.config import make_config
 from teac_np.training.envs import ActionScaler
@@ -310,8 +311,8 @@ def main(argv=None):
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["--"]:
         argv = argv[1:]
-    parser = argparse.ArgumentParser(prog="teac-np bench", description="Speed of teac-np "
-                                     "by phase, against its FLOP ceiling and SB3/SBX SAC.")
+    parser = OneLineParser(prog="teac-np bench", description="Speed of teac-np "
+                           "by phase, against its FLOP ceiling and SB3/SBX SAC.")
     args = add_arguments(parser).parse_args(argv)
     if args.concurrent is not None:
         parser.error("--concurrent: run teac-np bench --concurrent N")

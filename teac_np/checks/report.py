@@ -10,10 +10,13 @@ from __future__ import annotations
 
 from teac_np.checks import suite
 from teac_np.checks.gradcheck import format_report
+from teac_np.cli_args import OneLineParser
 
 
 def main(argv=None):
     """Run every registered check and print the table; exit status 1 if any fails."""
+    OneLineParser(prog="python -m teac_np.checks.report",
+                  description="the gradient-check report").parse_args(argv)
     results = suite.run_all(seed=0)
     print(format_report(results))
     failed = [r for r in results if not r.passed]
