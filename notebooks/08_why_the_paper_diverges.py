@@ -170,7 +170,7 @@ savefig(fig, "08_dual_step.png")
 # loss far above SAC's worst), α standing still after it, and neither under the floor.
 
 # %%
-teac = read_trace("trace_teac_seed0_blocks.csv", FLOOR_REPLAYS)  # teac-dual-adam
+teac = read_trace("trace_dualadam_seed0_blocks.csv", FLOOR_REPLAYS)  # teac-dual-adam
 sac = read_trace("trace_sac_seed0_blocks.csv", FLOOR_REPLAYS)  # sac-eq48
 floor = read_trace("trace_teac_floor5_seed0_blocks.csv", FLOOR_REPLAYS)  # teac-floor
 for name, t in (("teac-dual-adam, log-std ≥ −20", teac), ("sac-eq48", sac),
