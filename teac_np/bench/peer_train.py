@@ -32,7 +32,7 @@ from teac_np import __version__
 from teac_np.cli_args import OneLineParser
 from teac_np.training.envs import EnvError, make_env
 from teac_np.training.evaluate import deterministic_returns
-from teac_np.training.progress import CSV_COLUMNS, append_row
+from teac_np.training.progress import CSV_COLUMNS, EXIT_STOPPED, ProgressLines, append_row
 from teac_np.training.provenance import code_commit, environment
 
 # SB3's SAC at its own settings with the learning rate and batch of the TEAC paper's Table 1
@@ -51,6 +51,9 @@ PPO_SETTINGS = {"learning_rate": 3e-4, "lr_schedule": "linear", "n_steps": 2048,
                 "activation_fn": "tanh", "log_std_init": 0.0, "ortho_init": True,
                 "norm_obs": True, "norm_reward": True, "clip_obs": 10.0, "clip_reward": 10.0}
 ALGOS = {"sac": SAC_SETTINGS, "ppo": PPO_SETTINGS}
+
+
+PROG = "python -m teac_np.bench.peer_train"
 
 
 class PeerError(ValueError):
@@ -124,15 +127,19 @@ def _row(model, step, wall, returns, recent):
     return row
 
 
-def make_callback(out, eval_env, every, episodes):
-    """An SB3 callback that evaluates by teac-np's protocol and appends to progress.csv."""
+def make_callback(out, eval_env, every, episodes, lines=False):
+    """An SB3 callback that evaluates by teac-np's protocol and appends to progress.csv;
+    with ``lines``, a ``progress step=… sps=…`` line every 1,000 steps (a sweep reads it)."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     class Evaluate(BaseCallback):
         def _on_training_start(self):
             self.start, self.recent = time.perf_counter(), deque(maxlen=10)
+            self.lines = ProgressLines(0) if lines else None
 
         def _on_step(self):
+            if self.lines is not None and self.num_timesteps % 1000 == 0:
+                self.lines.report(self.num_timesteps, self.locals.get("total_timesteps", 0))
             for info in self.locals.get("infos", []):
                 if "episode" in info:  # SB3's Monitor: an episode ended
                     self.recent.append(float(info["episode"]["r"]))
@@ -175,7 +182,8 @@ def train_peer(args, settings):
     out.mkdir(parents=True, exist_ok=True)
     _write_config(out, args, settings)
     model.learn(args.steps, callback=make_callback(out, eval_env, args.eval_every,
-                                                   args.eval_episodes))
+                                                   args.eval_episodes,
+                                                   lines=args.progress == "lines"))
     return out
 
 
@@ -187,7 +195,7 @@ def _positive(text):
 
 
 def build_parser():
-    p = OneLineParser(prog="python -m teac_np.bench.peer_train",
+    p = OneLineParser(prog=PROG,
                       description=__doc__.splitlines()[0])
     p.add_argument("--algo", choices=sorted(ALGOS), required=True)
     p.add_argument("--out", required=True, metavar="RUN_DIR")
@@ -201,7 +209,14 @@ def build_parser():
                    help="override the algorithm's learning_starts (tests, smoke runs)")
     p.add_argument("--net-arch", type=_positive, nargs="+", default=None, metavar="WIDTH",
                    help="override the hidden widths (tests, smoke runs)")
+    p.add_argument("--progress", choices=("none", "lines"), default="none",
+                   help="lines: a 'progress step=… sps=…' line every 1,000 steps (a sweep's)")
     return p
+
+
+def _error(message):
+    print(f"{PROG}: error: {message}", file=sys.stderr)
+    return 2
 
 
 def main(argv=None):
@@ -209,11 +224,9 @@ def main(argv=None):
     settings = dict(ALGOS[args.algo])
     if args.learning_starts is not None:
         if args.learning_starts < 0:
-            print("error: --learning-starts must be >= 0", file=sys.stderr)
-            return 2
+            return _error("--learning-starts must be >= 0")
         if "learning_starts" not in settings:
-            print(f"error: --learning-starts is not a setting of {args.algo}", file=sys.stderr)
-            return 2
+            return _error(f"--learning-starts is not a setting of {args.algo}")
         settings["learning_starts"] = args.learning_starts
     if args.net_arch is not None:
         settings["net_arch"] = list(args.net_arch)
@@ -221,14 +234,15 @@ def main(argv=None):
 
     missing = missing_modules("sb3")
     if missing:
-        print(f"error: the peer needs {', '.join(missing)}: pip install -e \".[bench]\"",
-              file=sys.stderr)
-        return 2
+        return _error(f"the peer needs {', '.join(missing)}: pip install -e \".[bench]\"")
     try:
         out = train_peer(args, settings)
     except (PeerError, EnvError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return _error(str(exc))
+    except KeyboardInterrupt:  # a peer run cannot resume: the next sweep makes it again
+        print(f"{PROG}: stopped before step {args.steps:,}; {args.out} is incomplete",
+              file=sys.stderr)
+        return EXIT_STOPPED
     print(f"peer run written to {out}")
     return 0
 

@@ -210,18 +210,25 @@ def algo_of(d):
 
 
 def config_class(algo):
-    """The config dataclass of an algorithm: PPOConfig for "ppo", TEACConfig for "teac"."""
+    """The config dataclass of an algorithm: PPOConfig for "ppo", TEACConfig for "teac",
+    PeerConfig for a peer's ("sb3-sac", "sb3-ppo": a run of the peer runner)."""
+    from teac_np.bench.peer_config import PEER_ALGOS, PeerConfig
     from teac_np.training.config import TEACConfig
 
+    if algo in PEER_ALGOS:
+        return PeerConfig
     if algo not in ("teac", "ppo"):
-        raise ValueError(f"algo must be teac or ppo, got {algo!r}")
+        raise ValueError(f"algo must be teac, ppo, {', '.join(PEER_ALGOS)}, got {algo!r}")
     return PPOConfig if algo == "ppo" else TEACConfig
 
 
 def any_from_dict(d):
-    """A saved config of either algorithm (``algo`` picks which; none is TEAC)."""
+    """A saved config of any algorithm (``algo`` picks which; none is TEAC)."""
+    from teac_np.bench.peer_config import PEER_ALGOS, peer_from_dict
     from teac_np.training.config import from_dict
 
+    if isinstance(d, dict) and d.get("algo") in PEER_ALGOS:
+        return peer_from_dict(d)
     return ppo_from_dict(d) if algo_of(d) == "ppo" else from_dict(d)
 
 

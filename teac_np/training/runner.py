@@ -2,7 +2,9 @@
 
 A run is started as ``teac-np train --out DIR`` with the run's whole config as flags, or
 ``teac-np train --resume DIR`` when DIR holds a checkpoint, so a sweep's run is the run a
-user would type, with the same files and numbers. Both backends use these functions: the
+user would type, with the same files and numbers. A peer's run (``algo = "sb3-sac"``) is
+``python -m teac_np.bench.peer_train --out DIR`` with its flags, made again from the start
+when it was stopped. Both backends use these functions: the
 local pool (``sweep.py``) starts and watches the processes itself, a Ray task
 (``sweep_ray.py``) calls :func:`execute`.
 """
@@ -28,7 +30,13 @@ class SweepError(ValueError):
 
 
 def train_argv(run, run_dir):
-    """The ``teac-np train`` command of a run: resume if it has a checkpoint, else new."""
+    """The ``teac-np train`` command of a run: resume if it has a checkpoint, else new. A
+    peer's run is the peer runner's command, always new (a peer run cannot resume)."""
+    from teac_np.bench.peer_config import PeerConfig
+
+    if isinstance(run.config, PeerConfig):
+        return [sys.executable, "-m", "teac_np.bench.peer_train", "--progress", "lines",
+                "--out", str(run_dir), *run.config.flags()]
     base = [sys.executable, "-m", "teac_np.cli", "train", "--progress", "lines"]
     if (run_dir / "checkpoint.npz").exists():
         return [*base, "--resume", str(run_dir)]

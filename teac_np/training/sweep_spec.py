@@ -16,7 +16,9 @@
     dual_param = "direct"       # their paths (a run whose variant's preset has since changed)
 
 Every run is ``make_config`` of the base, then its grid and zip values (``algo = "ppo"`` in
-[base] makes them PPO runs, of ``make_ppo_config`` and its fields); a run's directory is
+[base] makes them PPO runs, of ``make_ppo_config`` and its fields; ``algo = "sb3-sac"`` or
+``"sb3-ppo"`` makes them Stable-Baselines3 runs of the peer runner, of ``make_peer_config``
+and its fields, which need the ``bench`` extra); a run's directory is
 its swept values in spec order, ``seed`` last (``variant=teac/tau=0.01/seed=2``), or the
 zip group's ``label`` in place of the group's other values. Runs are ordered seed-major, so
 a sweep stopped half-way has the same seeds done for every setting.
@@ -33,6 +35,7 @@ import typing
 from dataclasses import dataclass
 from pathlib import Path
 
+from teac_np.bench.peer_config import PEER_ALGOS, make_peer_config
 from teac_np.training.config import VARIANTS, TEACConfig, make_config
 from teac_np.training.envs import EnvError, trusted_env_id
 from teac_np.training.ppo_config import config_class, make_ppo_config
@@ -225,7 +228,8 @@ def _zip_axis(where, group, types):
 def _config(where, name, values):
     values = dict(values)
     ppo = values.get("algo") == "ppo"
-    variant = values.pop("variant", "ppo" if ppo else "teac")
+    peer = values.get("algo") in PEER_ALGOS
+    variant = values.pop("variant", "ppo" if ppo else None if peer else "teac")
     for key, value in values.items():
         if isinstance(value, str) and not _SAFE.match(value) and key != "env":
             raise SpecError(f"{where}: run {name}: {key} {value!r} has characters a run "
@@ -238,7 +242,8 @@ def _config(where, name, values):
         except EnvError as exc:
             raise SpecError(str(exc)) from None
     try:
-        return (make_ppo_config if ppo else make_config)(variant, **values)
+        make = make_peer_config if peer else make_ppo_config if ppo else make_config
+        return make(variant, **values)
     except ValueError as exc:
         raise SpecError(f"{where}: run {name}: {exc}") from None
 
