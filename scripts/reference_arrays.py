@@ -1,11 +1,11 @@
 """Record or compare every number a few agent updates produce (bit-identity of refactors).
 
-    python scripts/reference_arrays.py save REF.npz      # at the old commit
-    python scripts/reference_arrays.py compare REF.npz   # at the new one
+    python scripts/reference_arrays.py save REF.npz      # at one commit
+    python scripts/reference_arrays.py compare REF.npz   # at another
 
 Cases run on the ``paper`` variant unless they name another (the case called ``teac`` is
-the paper as written, which was ``teac``'s preset before the divergence study;
-``dual-adam`` is stage 1's ``teac``, and today's adds a log-std floor of −5). Each case
+teac-paper, the paper as written; ``dual-adam`` is teac-dual-adam, and the ``teac`` preset,
+teac-floor, adds a log-std floor of −5 to it). Each case
 builds an agent for Hopper's dimensions (11, 3) with Table 1's networks, runs updates on
 fixed synthetic batches and records the diagnostics of every update, the acted actions and
 the final agent state. ``compare`` prints the largest difference per case and exits 1

@@ -4,7 +4,7 @@
     python scripts/refresh_tables.py
 
 A README holds a table as ``<!-- NAME table -->`` … ``<!-- /NAME table -->``;
-``scripts/stage2_figures.sh`` writes ``results/NAME.md`` and then runs this, so the prose
+``scripts/figures_and_tables.sh`` writes ``results/NAME.md`` and then runs this, so the prose
 never shows a table the CSVs no longer give (``tests/test_results_tables.py`` checks it).
 """
 
