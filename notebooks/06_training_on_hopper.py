@@ -24,7 +24,7 @@
 # * answer a question the paper leaves open: **is the trust region ever active?** With θ̂
 #   one gradient step behind θ (Algorithm 1, line 13), is KL(π_θ ‖ π_θ̂) ever near τ, and
 #   does α (Eq. 47-49) move?
-# * load the committed Hopper results (variants `teac` and `sac`, seeds 0-2) and compare.
+# * load the committed Hopper results (`teac-paper` and `sac-eq48`, seeds 0-2) and compare.
 #
 # With `TEAC_NP_SMALL=1` the run is tiny (2,500 steps, 64×64 networks: a smoke test of the
 # pipeline, not of learning). Without it the run is 20,000 steps at the paper's sizes,
@@ -178,9 +178,17 @@ savefig(fig, "06_trust_region.png")
 # %% [markdown]
 # ## The committed results
 #
-# `results/hopper/<variant>_seed<k>/` holds the project's longer runs (variants `teac` and
-# `sac`, seeds 0-2), each with `progress.csv` and `config.json`. The environment variable
-# `TEAC_NP_RESULTS_DIR` points the notebook elsewhere (the tests use it).
+# `results/hopper/<variant>_seed<k>/` holds the project's longer runs, seeds 0-2, each with
+# `progress.csv` and `config.json`. Their `config.json` says `variant` `teac` and `sac`, and
+# the figures and printouts below are labelled so, but neither is what those presets make
+# now (`results/hopper/README.md`):
+# * `teac_seed<k>` is `teac-paper`, the paper as written (β and α by Eq. 49's plain step,
+#   log-std clamp −20), which `make_config("paper")` makes;
+# * `sac_seed<k>` is `sac-eq48`, α ≡ 0 with β by Eq. 48's plain projected step, which
+#   `make_config("sac", dual_param="direct", dual_optimizer="sgd")` makes.
+#
+# The environment variable `TEAC_NP_RESULTS_DIR` points the notebook elsewhere (the tests
+# use it).
 
 # %%
 results_env = os.environ.get("TEAC_NP_RESULTS_DIR")
