@@ -107,7 +107,8 @@ def test_every_committed_spec_expands_to_valid_runs():
     for spec in specs:
         runs = expand(load_spec(spec), str(spec))
         # the figures' budget; PPO's Hopper runs are 1M steps (PPO needs far more samples)
-        budget = {"ppo": 1_000_000}.get(getattr(runs[0].config, "algo", "teac"), 100_000)
+        budget = {"ppo": 1_000_000, "sb3-ppo": 1_000_000}.get(
+            getattr(runs[0].config, "algo", "teac"), 100_000)
         assert all(r.config.total_steps == budget for r in runs), spec
 
 
