@@ -13,6 +13,7 @@ the machine, and in the session, that made the run.
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import sys
 from pathlib import Path
@@ -21,13 +22,43 @@ from teac_np.cli_args import OneLineParser
 from teac_np.training.provenance import environment, recorded_environments
 
 
+_PART = re.compile(r"^[A-Za-z0-9._+=-]+$")
+
+
+class CollectError(ValueError):
+    """A sweep directory that cannot be copied; the message names the file and the key."""
+
+
+def read_record(sweep_dir):
+    """The runs of ``SWEEP_DIR/sweep.json``, each name a relative path inside the sweep."""
+    path = Path(sweep_dir) / "sweep.json"
+    try:
+        record = json.loads(path.read_text())
+        runs = record["runs"]
+    except FileNotFoundError:
+        raise CollectError(f"{path}: no such file (is {sweep_dir} a sweep's directory?)") from None
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise CollectError(f"{path}: not a sweep record ({exc})") from None
+    except (KeyError, TypeError):
+        raise CollectError(f"{path}: not a sweep record (no runs table)") from None
+    if not isinstance(runs, dict):
+        raise CollectError(f"{path}: runs is not a table")
+    for name, entry in runs.items():
+        parts = name.split("/")
+        if not all(_PART.match(p) and p not in (".", "..") for p in parts):
+            raise CollectError(f"{path}: run name {name!r} is not a path inside the sweep")
+        if not isinstance(entry, dict):
+            raise CollectError(f"{path}: run {name}'s entry is not a table")
+    return runs
+
+
 def collect(sweep_dir, dest):
     sweep_dir, dest = Path(sweep_dir), Path(dest)
-    record = json.loads((sweep_dir / "sweep.json").read_text())
+    runs = read_record(sweep_dir)
     dest.mkdir(parents=True, exist_ok=True)
     shutil.copy2(sweep_dir / "sweep.json", dest / "sweep.json")
     copied = []
-    for name, entry in record["runs"].items():
+    for name, entry in runs.items():
         if entry.get("state") not in ("finished", "failed"):
             continue
         (dest / name).mkdir(parents=True, exist_ok=True)
@@ -49,7 +80,12 @@ def main(argv=None):
     parser.add_argument("sweep_dir", metavar="SWEEP_DIR", help="the sweep (its sweep.json)")
     parser.add_argument("dest", metavar="DEST_DIR", help="where the results are copied")
     args = parser.parse_args(argv)
-    for line in collect(args.sweep_dir, args.dest):
+    try:
+        copied = collect(args.sweep_dir, args.dest)
+    except CollectError as exc:
+        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+        return 2
+    for line in copied:
         print(line)
     return 0
 

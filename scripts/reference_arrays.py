@@ -85,12 +85,22 @@ def main(argv=None):
                         help="save the arrays to REF.npz, or compare them with its arrays")
     parser.add_argument("ref", metavar="REF.npz")
     args = parser.parse_args(argv)
-    arrays = collect()
     if args.action == "save":
+        arrays = collect()
         np.savez(args.ref, **arrays)
         print(f"saved {len(arrays)} arrays to {args.ref}")
         return 0
-    ref = np.load(args.ref)
+    try:  # read before the minute of updates, so a bad file is told at once
+        ref = np.load(args.ref)  # allow_pickle stays False: the file's arrays are data only
+        if not isinstance(ref, np.lib.npyio.NpzFile):
+            raise ValueError("one array, not the .npz that save writes")
+    except (OSError, ValueError, EOFError) as exc:
+        why = ("it holds pickled objects, which are never loaded" if "pickled" in str(exc)
+               else " ".join(str(exc).split()) or type(exc).__name__)
+        print(f"{parser.prog}: error: {args.ref}: cannot read it as reference arrays ({why})",
+              file=sys.stderr)
+        return 2
+    arrays = collect()
     renamed = {f"{old}/": f"{new}/" for new, old in FORMER_NAMES.items()}
     if not any(k.startswith(tuple(renamed)) for k in ref.files):  # saved after the rename
         renamed = {}

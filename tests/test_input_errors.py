@@ -214,3 +214,47 @@ def test_every_command_and_script_has_a_bad_command_line_above():
     assert set(sub.choices) <= tried, sorted(set(sub.choices) - tried)
     scripts = {f"scripts/{p.stem}" for p in (Path(__file__).parents[1] / "scripts").glob("*.py")}
     assert scripts <= {where for _, where, _ in BAD_COMMAND_LINES}
+
+
+@pytest.mark.parametrize("text, words", [
+    (None, "no such file"),
+    ("{", "not a sweep record"),
+    ('{"runs": []}', "runs is not a table"),
+    ('{"runs": {"../../outside": {"state": "finished"}}}', "is not a path inside the sweep"),
+    ('{"runs": {"label=a/../../x": {"state": "finished"}}}', "is not a path inside the sweep"),
+    ('{"runs": {"seed=0": "finished"}}', "entry is not a table"),
+])
+def test_collect_sweep_refuses_a_bad_record_in_one_line_and_writes_nothing(
+        capsys, tmp_path, text, words):
+    """A sweep.json's run names become paths under DEST_DIR: one naming a place outside it
+    is refused before anything is copied."""
+    from helpers_scripts import load_script
+
+    sweep = tmp_path / "sweep"
+    sweep.mkdir()
+    if text is not None:
+        (sweep / "sweep.json").write_text(text)
+    dest = tmp_path / "dest" / "inner"
+    code = load_script("collect_sweep").main([str(sweep), str(dest)])
+    err = capsys.readouterr().err
+    assert_one_line_error(code, err, str(sweep / "sweep.json"), words)
+    assert not (tmp_path / "dest").exists() and not (tmp_path / "outside").exists()
+
+
+@pytest.mark.parametrize("content, words", [
+    (None, "No such file"),
+    (b"not a zip", "pickled objects, which are never loaded"),
+    ("one array", "one array, not the .npz"),
+])
+def test_reference_arrays_compare_refuses_an_unreadable_file_in_one_line(
+        capsys, tmp_path, content, words):
+    from helpers_scripts import load_script
+
+    ref = tmp_path / "ref.npz"
+    if content == "one array":
+        with open(ref, "wb") as fh:
+            np.save(fh, np.zeros(3))
+    elif content is not None:
+        ref.write_bytes(content)
+    code = load_script("reference_arrays").main(["compare", str(ref)])
+    assert_one_line_error(code, capsys.readouterr().err, str(ref), words)
