@@ -21,7 +21,6 @@ from pathlib import Path
 from teac_np.cli_args import OneLineParser
 from teac_np.training.provenance import environment, recorded_environments
 
-
 _PART = re.compile(r"^[A-Za-z0-9._+=-]+$")
 
 

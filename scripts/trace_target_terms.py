@@ -7,8 +7,8 @@ terms of Eq. 41's critic target and what follows them.
 ``export`` writes ``PREFIX_spike.csv`` (every update from FIRST to LAST) and
 ``PREFIX_blocks.csv`` (each block of 50 updates: the largest of the ``_max`` columns, the
 critic loss and its gradient norm, the smallest of the ``_min`` columns, the mean of the
-rest); ``results/divergence_candidates/trace_paper_seed0_*.csv`` are ``export … 24380 24460`` of a replay
-of seed 0 to step 25,500.
+rest); ``results/divergence_candidates/trace_paper_seed0_*.csv`` are ``export … 24380
+24460`` of a replay of seed 0 to step 25,500.
 
 Extra flags are ``teac-np train`` config fields (``--target-kl exact``). Per update it
 records the batch statistics of r, Q_tar, −(α+β) log π_θ(a'|s'), +α log π_θ̂(a'|s'), the
