@@ -19,7 +19,8 @@ Subpackages, each importing only those before it (``tests/test_layout.py``):
   ``training.provenance`` (the commit that made a run), ``training.sweep_spec`` (sweep
   specs), ``training.runner`` (one run's train process), ``training.sweep`` (``teac-np
   sweep``, local backend), ``training.sweep_ray`` (its Ray backend) and
-  ``training.ppo_config`` (PPO's hyperparameters).
+  ``training.ppo_config`` (PPO's hyperparameters), ``training.peer_config`` (a peer's run,
+  SB3's SAC or PPO, as a sweep's run).
 * ``ppo``, PPO-clip on the same layers: ``ppo.losses`` (one function per equation),
   ``ppo.normalize`` (running normalisers), ``ppo.agent``, ``ppo.rollout``, ``ppo.trainer``
   (the loop), ``ppo.checkpoint``, ``ppo.evaluate`` and ``ppo.progress`` (its columns).
@@ -36,7 +37,8 @@ Subpackages, each importing only those before it (``tests/test_layout.py``):
   bootstrap intervals and probability of improvement, by rliable), ``analysis.binds`` (does
   the trust region bind) and ``analysis.notebook`` (helpers for the teaching notebooks).
 
-``cli`` is the ``teac-np`` command line.
+``cli`` is the ``teac-np`` command line; ``cli_args`` its parser class, whose errors are one
+line (every command and script uses it).
 """
 
 __version__ = "0.1.0"

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 from helpers_sweep import cli, rows_without_time, run_dirs
 
-from teac_np.bench.peer_config import PeerConfig, make_peer_config
+from teac_np.training.peer_config import PeerConfig, make_peer_config
 from teac_np.training.runner import train_argv
 from teac_np.training.sweep_spec import SpecError, expand
 

@@ -212,7 +212,7 @@ def algo_of(d):
 def config_class(algo):
     """The config dataclass of an algorithm: PPOConfig for "ppo", TEACConfig for "teac",
     PeerConfig for a peer's ("sb3-sac", "sb3-ppo": a run of the peer runner)."""
-    from teac_np.bench.peer_config import PEER_ALGOS, PeerConfig
+    from teac_np.training.peer_config import PEER_ALGOS, PeerConfig
     from teac_np.training.config import TEACConfig
 
     if algo in PEER_ALGOS:
@@ -224,7 +224,7 @@ def config_class(algo):
 
 def any_from_dict(d):
     """A saved config of any algorithm (``algo`` picks which; none is TEAC)."""
-    from teac_np.bench.peer_config import PEER_ALGOS, peer_from_dict
+    from teac_np.training.peer_config import PEER_ALGOS, peer_from_dict
     from teac_np.training.config import from_dict
 
     if isinstance(d, dict) and d.get("algo") in PEER_ALGOS:

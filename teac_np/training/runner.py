@@ -32,7 +32,7 @@ class SweepError(ValueError):
 def train_argv(run, run_dir):
     """The ``teac-np train`` command of a run: resume if it has a checkpoint, else new. A
     peer's run is the peer runner's command, always new (a peer run cannot resume)."""
-    from teac_np.bench.peer_config import PeerConfig
+    from teac_np.training.peer_config import PeerConfig
 
     if isinstance(run.config, PeerConfig):
         return [sys.executable, "-m", "teac_np.bench.peer_train", "--progress", "lines",

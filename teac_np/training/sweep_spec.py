@@ -35,7 +35,7 @@ import typing
 from dataclasses import dataclass
 from pathlib import Path
 
-from teac_np.bench.peer_config import PEER_ALGOS, make_peer_config
+from teac_np.training.peer_config import PEER_ALGOS, make_peer_config
 from teac_np.training.config import VARIANTS, TEACConfig, make_config
 from teac_np.training.envs import EnvError, trusted_env_id
 from teac_np.training.ppo_config import config_class, make_ppo_config
