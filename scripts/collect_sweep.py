@@ -54,7 +54,13 @@ def read_record(sweep_dir):
 def collect(sweep_dir, dest):
     sweep_dir, dest = Path(sweep_dir), Path(dest)
     runs = read_record(sweep_dir)
-    dest.mkdir(parents=True, exist_ok=True)
+    here, there = sweep_dir.resolve(), dest.resolve()
+    if here == there or here in there.parents or there in here.parents:
+        raise CollectError(f"DEST_DIR {dest} and SWEEP_DIR {sweep_dir} must not hold each other")
+    try:
+        dest.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CollectError(f"DEST_DIR {dest}: cannot make it ({exc.strerror})") from None
     shutil.copy2(sweep_dir / "sweep.json", dest / "sweep.json")
     copied = []
     for name, entry in runs.items():
@@ -81,6 +87,10 @@ def main(argv=None):
     args = parser.parse_args(argv)
     try:
         copied = collect(args.sweep_dir, args.dest)
+    except OSError as exc:
+        print(f"{parser.prog}: error: {exc.filename or args.dest}: {exc.strerror or exc}",
+              file=sys.stderr)
+        return 2
     except CollectError as exc:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
         return 2

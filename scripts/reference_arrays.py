@@ -15,6 +15,7 @@ unless every array is equal bit for bit.
 from __future__ import annotations
 
 import sys
+import zipfile
 
 import numpy as np
 
@@ -78,6 +79,24 @@ def collect():
     return arrays
 
 
+def read_reference(path):
+    """Every array of the .npz ``save`` wrote, as ``{name: array}``; a ValueError saying why
+    not. Nothing pickled is ever loaded (``allow_pickle`` stays False)."""
+    try:
+        with open(path, "rb") as fh:
+            magic = fh.read(4)
+        if magic != b"PK\x03\x04":
+            raise ValueError("not a .npz (save writes a zip of .npy arrays)")
+        with np.load(path) as ref:
+            return {key: ref[key] for key in ref.files}
+    except (OSError, EOFError, zipfile.BadZipFile) as exc:
+        raise ValueError(" ".join(str(exc).split()) or type(exc).__name__) from None
+    except ValueError as exc:
+        if "pickled" in str(exc) or "Object arrays" in str(exc):
+            raise ValueError("it holds object arrays, which are never loaded") from None
+        raise ValueError(" ".join(str(exc).split())) from None
+
+
 def main(argv=None):
     parser = OneLineParser(prog="python scripts/reference_arrays.py",
                            description=__doc__.splitlines()[0])
@@ -90,23 +109,19 @@ def main(argv=None):
         np.savez(args.ref, **arrays)
         print(f"saved {len(arrays)} arrays to {args.ref}")
         return 0
-    try:  # read before the minute of updates, so a bad file is told at once
-        ref = np.load(args.ref)  # allow_pickle stays False: the file's arrays are data only
-        if not isinstance(ref, np.lib.npyio.NpzFile):
-            raise ValueError("one array, not the .npz that save writes")
-    except (OSError, ValueError, EOFError) as exc:
-        why = ("it holds pickled objects, which are never loaded" if "pickled" in str(exc)
-               else " ".join(str(exc).split()) or type(exc).__name__)
-        print(f"{parser.prog}: error: {args.ref}: cannot read it as reference arrays ({why})",
+    try:  # every array read before the minute of updates, so a bad file is told at once
+        ref = read_reference(args.ref)
+    except ValueError as exc:
+        print(f"{parser.prog}: error: {args.ref}: cannot read it as reference arrays ({exc})",
               file=sys.stderr)
         return 2
     arrays = collect()
     renamed = {f"{old}/": f"{new}/" for new, old in FORMER_NAMES.items()}
-    if not any(k.startswith(tuple(renamed)) for k in ref.files):  # saved after the rename
+    if not any(k.startswith(tuple(renamed)) for k in ref):  # saved after the rename
         renamed = {}
     compared = set()
     worst, unequal = {}, 0
-    for key in ref.files:
+    for key in ref:
         prefix = next((p for p in renamed if key.startswith(p)), None)
         ours = renamed[prefix] + key[len(prefix):] if prefix else key
         compared.add(ours)
@@ -125,7 +140,7 @@ def main(argv=None):
         print(f"cases with no reference in {args.ref} (not compared): {', '.join(new_cases)}")
     for case, diff in sorted(worst.items()):
         print(f"{case}: largest difference {diff:.3e}")
-    print(f"{len(ref.files) - unequal} of {len(ref.files)} reference arrays equal")
+    print(f"{len(ref) - unequal} of {len(ref)} reference arrays equal")
     return 0 if unequal == 0 else 1
 
 

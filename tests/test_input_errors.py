@@ -243,8 +243,10 @@ def test_collect_sweep_refuses_a_bad_record_in_one_line_and_writes_nothing(
 
 @pytest.mark.parametrize("content, words", [
     (None, "No such file"),
-    (b"not a zip", "pickled objects, which are never loaded"),
-    ("one array", "one array, not the .npz"),
+    (b"not a zip", "not a .npz"),
+    (b"PK\x03\x04garbage", "cannot read it as reference arrays"),
+    ("one array", "not a .npz"),
+    ("objects", "object arrays, which are never loaded"),
 ])
 def test_reference_arrays_compare_refuses_an_unreadable_file_in_one_line(
         capsys, tmp_path, content, words):
@@ -254,7 +256,33 @@ def test_reference_arrays_compare_refuses_an_unreadable_file_in_one_line(
     if content == "one array":
         with open(ref, "wb") as fh:
             np.save(fh, np.zeros(3))
+    elif content == "objects":
+        np.savez(ref, fine=np.zeros(2), bad=np.array([{"a": 1}], dtype=object))
     elif content is not None:
         ref.write_bytes(content)
     code = load_script("reference_arrays").main(["compare", str(ref)])
     assert_one_line_error(code, capsys.readouterr().err, str(ref), words)
+
+
+def test_collect_sweep_refuses_a_destination_that_holds_the_sweep_or_is_a_file(
+        capsys, tmp_path):
+    from helpers_scripts import load_script
+
+    main = load_script("collect_sweep").main
+    sweep = tmp_path / "sweep"
+    sweep.mkdir()
+    (sweep / "sweep.json").write_text('{"runs": {}}')
+    for dest, words in ((sweep, "must not hold each other"), (tmp_path, "must not hold each other"),
+                        (sweep / "inner", "must not hold each other")):
+        assert_one_line_error(main([str(sweep), str(dest)]), capsys.readouterr().err, words)
+    (tmp_path / "file").write_text("")
+    code = main([str(sweep), str(tmp_path / "file" / "dest")])
+    assert_one_line_error(code, capsys.readouterr().err, str(tmp_path / "file" / "dest"),
+                          "cannot make it")
+
+
+@pytest.mark.parametrize("argv", [["train", "--seed", "-1"], ["train", "--algo", "ppo",
+                                                              "--seed", "-1"]])
+def test_a_negative_seed_is_one_line_naming_seed(argv):
+    code, _, err = run_cli(*argv, "--out", "unused")
+    assert_one_line_error(code, err, "seed must be in 0..4,294,967,295, got -1")

@@ -35,6 +35,7 @@ def test_sb3_sac_run_has_teac_np_columns_and_evaluations(tmp_path):
     assert [int(r["updates"]) for r in rows] == [0, 199, 399]
     betas = [float(r["beta"]) for r in rows]
     assert betas[0] == 1.0 and betas[2] < betas[1] < 1.0  # the learned temperature moves
+    assert all(r["alpha"] == "nan" for r in rows)  # SAC has no KL dual: not reported, NaN
     config = json.loads((run / "config.json").read_text())["config"]
     assert (config["peer"], config["algo"], config["seed"]) == ("sb3", "sac", 3)
 
@@ -70,3 +71,50 @@ def test_a_directory_holding_a_run_is_refused_in_one_line(tmp_path, capsys):
     assert peer_train.main(["--algo", "sac", "--out", str(run), *SMALL]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and f"--out {run} already holds a run" in err
+
+
+def test_progress_lines_every_thousand_steps_and_none_without_the_flag(tmp_path, capsys):
+    """A sweep reads a peer run's progress from these lines (its step and rate)."""
+    class Model:  # what the callback reads of an SB3 model between its steps
+        num_timesteps = 0
+
+    for lines, expect in ((True, ["progress step=1000 total=2000", "progress step=2000 "
+                                                                  "total=2000"]), (False, [])):
+        callback = peer_train.make_callback(tmp_path, None, 10**9, 1, lines=lines)
+        callback.model, callback.locals = Model(), {"total_timesteps": 2000, "infos": []}
+        callback._on_training_start()
+        for step in range(1, 2001):
+            callback.model.num_timesteps = callback.num_timesteps = step
+            callback._on_step()
+        out = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("progress")]
+        assert [ln.rsplit(" sps=", 1)[0] for ln in out] == expect
+
+
+def test_ctrl_c_stops_a_peer_run_with_exit_130_and_one_line(tmp_path, capsys, monkeypatch):
+    def interrupted(args, settings):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(peer_train, "train_peer", interrupted)
+    assert peer_train.main(["--algo", "sac", "--out", str(tmp_path / "r"), *SMALL]) == 130
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "stopped before step 600" in err
+
+
+@pytest.mark.parametrize("flag, value, words", [
+    ("--seed", "-1", "argument --seed: must be in 0..4,294,967,295, got -1"),
+    ("--seed", "4294967296", "argument --seed: must be in 0..4,294,967,295"),
+    ("--steps", "0", "argument --steps: must be a positive integer"),
+])
+def test_a_bad_number_is_one_line_naming_its_flag(capsys, flag, value, words):
+    with pytest.raises(SystemExit) as exit_info:
+        peer_train.main(["--algo", "sac", "--out", "unused", flag, value])
+    err = capsys.readouterr().err.strip()
+    assert exit_info.value.code == 2 and len(err.splitlines()) == 1 and words in err, err
+
+
+def test_an_out_that_is_a_file_is_one_line(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    assert peer_train.main(["--algo", "sac", "--out", str(blocker / "run"), *SMALL]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and f"--out {blocker / 'run'}: cannot make it" in err

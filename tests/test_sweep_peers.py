@@ -43,15 +43,31 @@ def test_a_peer_spec_expands_to_peer_runs_with_the_peer_runners_flags(tmp_path):
     config = runs[1].config
     assert isinstance(config, PeerConfig) and config.variant == "sb3-sac"
     argv = train_argv(runs[1], tmp_path / "seed=1")
-    assert argv[1:3] == ["-m", "teac_np.bench.peer_train"]
+    assert argv[1:5] == ["-m", "teac_np.bench.peer_train", "--progress", "lines"]
     flags = dict(zip(argv[3::2], argv[4::2], strict=False))
     assert flags["--algo"] == "sac" and flags["--seed"] == "1" and flags["--steps"] == "400"
     assert flags["--learning-starts"] == "200" and flags["--out"] == str(tmp_path / "seed=1")
+    assert (flags["--env"], flags["--eval-every"], flags["--eval-episodes"],
+            flags["--threads"]) == ("Hopper-v5", "200", "1", "1")
     assert argv[-2:] == ["16", "16"] and "--net-arch" in argv
-    # a peer run has no checkpoint: a directory holding one is still a new peer run
-    (tmp_path / "seed=1").mkdir()
-    (tmp_path / "seed=1" / "checkpoint.npz").write_bytes(b"")
-    assert "--resume" not in train_argv(runs[1], tmp_path / "seed=1")
+
+
+def test_a_peer_runs_directory_is_cleared_whatever_it_holds(tmp_path):
+    """A peer run never resumes: a stray checkpoint.npz does not keep its old files (the
+    peer runner would refuse the directory on every sweep)."""
+    from teac_np.training.runner import clear_partial
+
+    run = expand(_spec(TINY_PEER))[0]
+    for peer in (True, False):
+        d = tmp_path / str(peer)
+        d.mkdir()
+        for name in ("checkpoint.npz", "config.json", "progress.csv"):
+            (d / name).write_text("x")
+        assert "--resume" not in train_argv(run, d)
+        clear_partial(d, peer=peer)
+        left = sorted(p.name for p in d.iterdir())
+        assert left == (["checkpoint.npz"] if peer else
+                        ["checkpoint.npz", "config.json", "progress.csv"])
 
 
 @pytest.mark.parametrize("old, new, words", [
@@ -65,6 +81,31 @@ def test_a_peer_spec_with_a_bad_value_names_it(old, new, words):
     text = TINY_PEER.replace(old, new)
     with pytest.raises(SpecError, match=words):
         expand(_spec(text))
+
+
+@pytest.mark.parametrize("old, new, words", [
+    ('algo = "sb3-sac"', 'algo = ["sb3-sac"]', "algo must be teac, ppo, sb3-sac, sb3-ppo"),
+    ("seed = [0, 1]", "seed = [0, -1]", "seed must be in 0..4,294,967,295, got -1"),
+    ("seed = [0, 1]", "seed = [0, 4294967296]", "seed must be in 0..4,294,967,295"),
+    ("[grid]", "[variants.teac]\nthreads = 3\n\n[grid]", "algo 'sb3-sac' has none"),
+])
+def test_a_peer_spec_with_a_bad_algo_seed_or_table_is_one_error(old, new, words):
+    with pytest.raises(SpecError, match=words):
+        expand(_spec(TINY_PEER.replace(old, new)))
+
+
+def test_a_peer_sweep_beside_ours_with_the_same_paths_is_two_groups(tmp_path):
+    from teac_np.analysis.runs import group_runs
+
+    for where, config in (("peers", {"peer": "sb3", "algo": "sac", "seed": 0}),
+                          ("ours", {"variant": "teac", "seed": 0})):
+        run = tmp_path / where / "hidden=16" / "seed=0"
+        run.mkdir(parents=True)
+        (run / "config.json").write_text(json.dumps({"config": config}))
+        (run / "progress.csv").write_text("step,eval_return_mean\n4000,1.0\n")
+    groups = group_runs([tmp_path / "peers" / "hidden=16" / "seed=0",
+                         tmp_path / "ours" / "hidden=16" / "seed=0"])
+    assert list(groups) == ["sb3-sac, hidden=16", "teac, hidden=16"]
 
 
 def test_learning_starts_is_sacs_alone():

@@ -184,6 +184,11 @@ def group_runs(run_dirs, by=None):
     elif all(set(swept_values(run)) - {"seed"} for run, _, _ in loaded):
         labels = [", ".join(f"{k}={v}" for k, v in swept_values(run).items() if k != "seed")
                   for run, _, _ in loaded]
+        if len({config.get("peer") for _, _, config in loaded}) > 1:
+            # a peer's sweep beside ours, with the same paths: never one group
+            labels = [label if "variant=" in label or run_variant(config) in label
+                      else f"{run_variant(config)}, {label}"
+                      for label, (_, _, config) in zip(labels, loaded, strict=True)]
     else:
         labels = run_labels([c for _, _, c in loaded])
     envs = {config.get("env") for _, _, config in loaded}

@@ -30,9 +30,16 @@ import numpy as np
 
 from teac_np import __version__
 from teac_np.cli_args import OneLineParser
+from teac_np.training.config import SEED_MAX
 from teac_np.training.envs import EnvError, make_env
 from teac_np.training.evaluate import deterministic_returns
-from teac_np.training.progress import CSV_COLUMNS, EXIT_STOPPED, ProgressLines, append_row
+from teac_np.training.progress import (
+    CSV_COLUMNS,
+    EXIT_STOPPED,
+    LINE_EVERY,
+    ProgressLines,
+    append_row,
+)
 from teac_np.training.provenance import code_commit, environment
 
 # SB3's SAC at its own settings with the learning rate and batch of the TEAC paper's Table 1
@@ -123,7 +130,7 @@ def _row(model, step, wall, returns, recent):
                train_return_recent=float(np.mean(recent)) if recent else float("nan"))
     log_beta = getattr(model, "log_ent_coef", None)
     if log_beta is not None:
-        row.update(alpha=0.0, beta=float(np.exp(log_beta.detach().cpu().numpy()[0])))
+        row.update(beta=float(np.exp(log_beta.detach().cpu().numpy()[0])))  # no α: NaN
     return row
 
 
@@ -138,7 +145,7 @@ def make_callback(out, eval_env, every, episodes, lines=False):
             self.lines = ProgressLines(0) if lines else None
 
         def _on_step(self):
-            if self.lines is not None and self.num_timesteps % 1000 == 0:
+            if self.lines is not None and self.num_timesteps % LINE_EVERY == 0:
                 self.lines.report(self.num_timesteps, self.locals.get("total_timesteps", 0))
             for info in self.locals.get("infos", []):
                 if "episode" in info:  # SB3's Monitor: an episode ended
@@ -179,7 +186,10 @@ def train_peer(args, settings):
     env, eval_env = make_env(args.env), make_env(args.env)
     eval_env.reset(seed=eval_seed(args.seed))
     model = BUILDERS[args.algo](env, settings, args.seed)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise PeerError(f"--out {out}: cannot make it ({exc.strerror})") from None
     _write_config(out, args, settings)
     model.learn(args.steps, callback=make_callback(out, eval_env, args.eval_every,
                                                    args.eval_episodes,
@@ -194,13 +204,20 @@ def _positive(text):
     return value
 
 
+def _seed(text):
+    value = int(text)
+    if not 0 <= value <= SEED_MAX:
+        raise argparse.ArgumentTypeError(f"must be in 0..{SEED_MAX:,}, got {text}")
+    return value
+
+
 def build_parser():
     p = OneLineParser(prog=PROG,
                       description=__doc__.splitlines()[0])
     p.add_argument("--algo", choices=sorted(ALGOS), required=True)
     p.add_argument("--out", required=True, metavar="RUN_DIR")
     p.add_argument("--env", default="Hopper-v5")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_seed, default=0)
     p.add_argument("--steps", type=_positive, default=100_000)
     p.add_argument("--eval-every", type=_positive, default=4_000)
     p.add_argument("--eval-episodes", type=_positive, default=10)
@@ -240,8 +257,8 @@ def main(argv=None):
     except (PeerError, EnvError) as exc:
         return _error(str(exc))
     except KeyboardInterrupt:  # a peer run cannot resume: the next sweep makes it again
-        print(f"{PROG}: stopped before step {args.steps:,}; {args.out} is incomplete",
-              file=sys.stderr)
+        print(f"{PROG}: stopped before step {args.steps:,}; a peer run cannot resume, so "
+              f"{args.out} is to be made again", file=sys.stderr)
         return EXIT_STOPPED
     print(f"peer run written to {out}")
     return 0

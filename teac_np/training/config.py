@@ -250,9 +250,19 @@ def check_memory(config, obs_dim, act_dim, available=None, buffer=True):
                          f"{available / 2**30:.1f} GiB")
 
 
+SEED_MAX = 2**32 - 1  # the seeds every algorithm here takes (SB3's too): 0 .. 2^32 - 1
+
+
+def check_seed(seed):
+    """A seed in 0 .. 2^32 − 1, or a ValueError that names the field."""
+    if not 0 <= seed <= SEED_MAX:
+        raise ValueError(f"seed must be in 0..{SEED_MAX:,}, got {seed}")
+
+
 def validate(config):
     """Reject impossible hyperparameters with a message that names the field."""
     _check_types(config)
+    check_seed(config.seed)
     _positive(config, "tau", "lr_actor", "lr_critic", "lr_alpha", "lr_beta", "batch_size",
               "buffer_size", "total_steps", "update_every", "eval_every", "eval_episodes",
               "updates_per_step", "old_policy_refresh", "blas_threads")

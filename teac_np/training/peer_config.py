@@ -14,6 +14,8 @@ import dataclasses
 import typing
 from dataclasses import dataclass
 
+from teac_np.training.config import check_seed
+
 PEER_ALGOS = {"sb3-sac": "sac", "sb3-ppo": "ppo"}  # the spec's algo -> peer_train's --algo
 LIMITS = {"total_steps": 10**12, "eval_every": 10**12, "eval_episodes": 100_000,
           "threads": 256, "learning_starts": 10**12}
@@ -99,6 +101,7 @@ def validate(config):
             ok = (type(value) is int and int in kinds) or (isinstance(value, str) and str in kinds)
         if not ok:
             raise ValueError(f"{f.name} must be of type {hints[f.name]}, got {value!r}")
+    check_seed(config.seed)
     if config.algo not in PEER_ALGOS:
         raise ValueError(f"algo must be one of {', '.join(PEER_ALGOS)}, got {config.algo!r}")
     for name in ("total_steps", "eval_every", "eval_episodes", "threads"):

@@ -16,7 +16,7 @@ import os
 import typing
 from dataclasses import dataclass
 
-from teac_np.training.config import field_docs
+from teac_np.training.config import check_seed, field_docs
 
 PPO_VARIANTS = ("ppo", "ppo-sb3")
 # SB3's PPO (with VecNormalize) where it differs from the 37 details' MuJoCo set.
@@ -186,6 +186,7 @@ def _check_numbers(config):
 def validate(config):
     """Reject impossible hyperparameters with a message that names the field."""
     _check_types(config)
+    check_seed(config.seed)
     if config.algo != "ppo":
         raise ValueError(f"algo must be 'ppo' in a PPO config, got {config.algo!r}")
     _check_numbers(config)
@@ -212,10 +213,10 @@ def algo_of(d):
 def config_class(algo):
     """The config dataclass of an algorithm: PPOConfig for "ppo", TEACConfig for "teac",
     PeerConfig for a peer's ("sb3-sac", "sb3-ppo": a run of the peer runner)."""
-    from teac_np.training.peer_config import PEER_ALGOS, PeerConfig
     from teac_np.training.config import TEACConfig
+    from teac_np.training.peer_config import PEER_ALGOS, PeerConfig
 
-    if algo in PEER_ALGOS:
+    if isinstance(algo, str) and algo in PEER_ALGOS:
         return PeerConfig
     if algo not in ("teac", "ppo"):
         raise ValueError(f"algo must be teac, ppo, {', '.join(PEER_ALGOS)}, got {algo!r}")
@@ -224,10 +225,10 @@ def config_class(algo):
 
 def any_from_dict(d):
     """A saved config of any algorithm (``algo`` picks which; none is TEAC)."""
-    from teac_np.training.peer_config import PEER_ALGOS, peer_from_dict
     from teac_np.training.config import from_dict
+    from teac_np.training.peer_config import PEER_ALGOS, peer_from_dict
 
-    if isinstance(d, dict) and d.get("algo") in PEER_ALGOS:
+    if isinstance(d, dict) and isinstance(d.get("algo"), str) and d["algo"] in PEER_ALGOS:
         return peer_from_dict(d)
     return ppo_from_dict(d) if algo_of(d) == "ppo" else from_dict(d)
 

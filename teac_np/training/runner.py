@@ -59,9 +59,10 @@ def config_flags(config):
     return flags
 
 
-def clear_partial(run_dir):
-    """A run directory without a checkpoint holds nothing to resume: start it afresh."""
-    if not (run_dir / "checkpoint.npz").exists():
+def clear_partial(run_dir, peer=False):
+    """A run directory without a checkpoint holds nothing to resume: start it afresh. A
+    peer's run never resumes, so its directory is cleared whatever it holds."""
+    if peer or not (run_dir / "checkpoint.npz").exists():
         for name in ("progress.csv", "config.json"):
             (run_dir / name).unlink(missing_ok=True)
 
@@ -79,8 +80,10 @@ def _die_with_parent():
 
 def start_run(run, run_dir):
     """Start the run's train process; returns the Popen (stdout, stderr as text pipes)."""
+    from teac_np.training.peer_config import PeerConfig
+
     run_dir.mkdir(parents=True, exist_ok=True)
-    clear_partial(run_dir)
+    clear_partial(run_dir, peer=isinstance(run.config, PeerConfig))
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",
            "MKL_NUM_THREADS": "1"}
     return subprocess.Popen(train_argv(run, run_dir), stdout=subprocess.PIPE,

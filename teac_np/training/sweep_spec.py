@@ -35,9 +35,9 @@ import typing
 from dataclasses import dataclass
 from pathlib import Path
 
-from teac_np.training.peer_config import PEER_ALGOS, make_peer_config
 from teac_np.training.config import VARIANTS, TEACConfig, make_config
 from teac_np.training.envs import EnvError, trusted_env_id
+from teac_np.training.peer_config import PEER_ALGOS, make_peer_config
 from teac_np.training.ppo_config import config_class, make_ppo_config
 
 SECTIONS = ("base", "grid", "zip", "variants")
@@ -142,6 +142,9 @@ def expand(spec, where="spec"):
     repeated = {n for n in names if names.count(n) > 1} | (set(names) & set(base))
     if repeated:
         raise SpecError(f"{where}: {sorted(repeated)[0]} is set in more than one place")
+    if spec.get("variants") and base.get("algo", "teac") != "teac":
+        raise SpecError(f"{where}: [variants] tables are for TEAC's variants; a spec with "
+                        f"algo {base['algo']!r} has none")
     per_variant = _variants(where, spec.get("variants", {}), types, set(names) | set(base))
     return _runs(where, base, axes, per_variant)
 
