@@ -78,6 +78,20 @@ if [ -n "$tuned" ]; then
     --versus "variant=sac, tau=0.005"
   table $R/figure4_halfcheetah_binds.md teac-np binds $cheetah $tuned --by variant tau
 fi
+# which SAC is the baseline: the screen (and its numerics split), each against sac-eq48
+screen=$(with_runs $R/sac_screen_hopper $R/sac_screen_hopper_numerics)
+if [ -n "$screen" ]; then
+  teac-np plot $screen --by label --out $R/sac_screen_hopper.png
+  table $R/sac_screen_hopper.md teac-np summarize $screen --by label --versus label=sac-eq48
+fi
+# PPO on Hopper-v5, 1M steps: ours against SB3's (when its runs are in) over 900k-1M
+ppo=$(with_runs $R/ppo_hopper $R/ppo_hopper_sb3)
+if [ -n "$ppo" ]; then
+  versus=$([ -n "$(with_runs $R/ppo_hopper_sb3)" ] && echo "--versus variant=sb3-ppo" || true)
+  teac-np plot $ppo --by variant --out $R/ppo_hopper.png
+  table $R/ppo_hopper.md teac-np summarize $ppo --by variant $versus \
+    --window 900000 1000000 --marks 100000 1000000
+fi
 # the first runs' and the divergence study's tables, printed again by the same summarize as
 # the others, so that every table has the same columns
 table $R/summary.md teac-np summarize $R/hopper

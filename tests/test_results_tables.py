@@ -76,6 +76,13 @@ TABLES = {  # each committed table, and the call scripts/figures_and_tables.sh m
         "eta_rule=constant" if _held(R / "figure2_tau_floor" / "tau=0.1") else None),
     "figure4_halfcheetah_tau.md": lambda: summarize(FIGURE4, FIGURE4_BY, "variant=sac, tau=0.005"),
     "figure4_halfcheetah_binds.md": lambda: binds(FIGURE4, FIGURE4_BY),
+    "sac_screen_hopper.md": lambda: summarize(
+        _held(R / "sac_screen_hopper", R / "sac_screen_hopper_numerics"), ["label"],
+        "label=sac-eq48"),
+    "ppo_hopper.md": lambda: summarize(
+        _held(R / "ppo_hopper", R / "ppo_hopper_sb3"), ["variant"],
+        "variant=sb3-ppo" if _held(R / "ppo_hopper_sb3") else None,
+        window=[900_000, 1_000_000], marks=[100_000, 1_000_000]),
 }
 
 

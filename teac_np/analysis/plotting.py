@@ -160,7 +160,11 @@ def plot_runs(run_dirs, out, diagnostics_out=None, by=None):
                     ax.axhline(tau, ls="--", color=line.get_color(), lw=1)
             if column == "entropy" and not ppo:
                 _, eta = aligned(runs, "eta")
-                ax.plot(steps, np.nanmean(eta, axis=0), ls="--", color=line.get_color(), lw=1)
+                logged = np.isfinite(eta).any(axis=0)  # a peer's run logs no bound
+                if logged.any():
+                    bound_mean = np.full(eta.shape[1], np.nan)
+                    bound_mean[logged] = np.nanmean(eta[:, logged], axis=0)
+                    ax.plot(steps, bound_mean, ls="--", color=line.get_color(), lw=1)
         bound = column in ("kl_exact", "entropy") and not ppo
         ax.set_title(title + (" (dashed: bound)" if bound else ""))
         ax.grid(alpha=0.3)
