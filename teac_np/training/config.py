@@ -198,18 +198,22 @@ LIMITS = {"buffer_size": 10_000_000, "batch_size": 100_000, "eval_episodes": 100
 MAX_WIDTH, MAX_LAYERS = 8192, 16
 
 
-def _check_types(config):
-    hints = typing.get_type_hints(TEACConfig)
+def check_types(config):
+    """Every field of a config dataclass (TEAC's, PPO's, a peer's) holds a value of its
+    annotated type, or a ValueError naming the field: ``hidden`` a tuple of integer widths
+    (or None where its annotation allows), a bool only where a bool is asked for, an int
+    where an int or a float is."""
+    hints = typing.get_type_hints(type(config))
     for f in dataclasses.fields(config):
         value, kinds = getattr(config, f.name), typing.get_args(hints[f.name]) or (hints[f.name],)
-        if f.name == "hidden":
-            ok = isinstance(value, tuple) and all(type(h) is int for h in value)
-        elif value is None:
+        if value is None:
             ok = type(None) in kinds
+        elif f.name == "hidden":
+            ok = isinstance(value, tuple) and all(type(h) is int for h in value)
         elif isinstance(value, bool):
             ok = bool in kinds
         else:
-            ok = (isinstance(value, int) and int in kinds) or (
+            ok = (type(value) is int and int in kinds) or (
                 isinstance(value, int | float) and float in kinds) or (
                 isinstance(value, str) and str in kinds)
         if not ok:
@@ -261,7 +265,7 @@ def check_seed(seed):
 
 def validate(config):
     """Reject impossible hyperparameters with a message that names the field."""
-    _check_types(config)
+    check_types(config)
     check_seed(config.seed)
     _positive(config, "tau", "lr_actor", "lr_critic", "lr_alpha", "lr_beta", "batch_size",
               "buffer_size", "total_steps", "update_every", "eval_every", "eval_episodes",

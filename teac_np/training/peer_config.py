@@ -11,10 +11,9 @@ a spec is checked without the ``bench`` extra; the run itself then needs it.
 from __future__ import annotations
 
 import dataclasses
-import typing
 from dataclasses import dataclass
 
-from teac_np.training.config import check_seed
+from teac_np.training.config import check_seed, check_types
 
 PEER_ALGOS = {"sb3-sac": "sac", "sb3-ppo": "ppo"}  # the spec's algo -> peer_train's --algo
 LIMITS = {"total_steps": 10**12, "eval_every": 10**12, "eval_episodes": 100_000,
@@ -89,18 +88,7 @@ def peer_from_dict(d):
 
 def validate(config):
     """Reject impossible settings with a message that names the field."""
-    hints = typing.get_type_hints(PeerConfig)
-    for f in dataclasses.fields(config):
-        value, kinds = getattr(config, f.name), typing.get_args(hints[f.name]) or (hints[f.name],)
-        if f.name == "hidden":
-            ok = value is None or (isinstance(value, tuple) and value
-                                   and all(type(h) is int for h in value))
-        elif value is None:
-            ok = type(None) in kinds
-        else:
-            ok = (type(value) is int and int in kinds) or (isinstance(value, str) and str in kinds)
-        if not ok:
-            raise ValueError(f"{f.name} must be of type {hints[f.name]}, got {value!r}")
+    check_types(config)
     check_seed(config.seed)
     if config.algo not in PEER_ALGOS:
         raise ValueError(f"algo must be one of {', '.join(PEER_ALGOS)}, got {config.algo!r}")
@@ -116,7 +104,7 @@ def validate(config):
         value = getattr(config, name)
         if value is not None and value > bound:
             raise ValueError(f"{name} must be at most {bound:,}, got {value!r}")
-    if config.hidden is not None and (len(config.hidden) > MAX_LAYERS or any(
+    if config.hidden is not None and (not config.hidden or len(config.hidden) > MAX_LAYERS or any(
             not 0 < h <= MAX_WIDTH for h in config.hidden)):
         raise ValueError(f"hidden must be 1 to {MAX_LAYERS} widths in 1..{MAX_WIDTH}, got "
                          f"{config.hidden}")

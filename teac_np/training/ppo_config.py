@@ -13,10 +13,9 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-import typing
 from dataclasses import dataclass
 
-from teac_np.training.config import check_seed, field_docs
+from teac_np.training.config import check_seed, check_types, field_docs
 
 PPO_VARIANTS = ("ppo", "ppo-sb3")
 # SB3's PPO (with VecNormalize) where it differs from the 37 details' MuJoCo set.
@@ -143,24 +142,6 @@ def ppo_from_dict(d):
     return make_ppo_config(d.pop("variant", "ppo"), **d)
 
 
-def _check_types(config):
-    hints = typing.get_type_hints(PPOConfig)
-    for f in dataclasses.fields(config):
-        value, kinds = getattr(config, f.name), typing.get_args(hints[f.name]) or (hints[f.name],)
-        if f.name == "hidden":
-            ok = isinstance(value, tuple) and all(type(h) is int for h in value)
-        elif value is None:
-            ok = type(None) in kinds
-        elif isinstance(value, bool):
-            ok = bool in kinds
-        else:
-            ok = (type(value) is int and int in kinds) or (
-                isinstance(value, int | float) and float in kinds) or (
-                isinstance(value, str) and str in kinds)
-        if not ok:
-            raise ValueError(f"{f.name} must be of type {hints[f.name]}, got {value!r}")
-
-
 def _check_numbers(config):
     for name in ("n_steps", "n_epochs", "n_minibatches", "lr", "adam_eps", "max_grad_norm",
                  "obs_clip", "reward_clip", "total_steps", "eval_every", "eval_episodes",
@@ -185,7 +166,7 @@ def _check_numbers(config):
 
 def validate(config):
     """Reject impossible hyperparameters with a message that names the field."""
-    _check_types(config)
+    check_types(config)
     check_seed(config.seed)
     if config.algo != "ppo":
         raise ValueError(f"algo must be 'ppo' in a PPO config, got {config.algo!r}")
