@@ -13,12 +13,11 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from teac_np.training.config import check_seed, check_types
+from teac_np.training.config import MAX_LAYERS, MAX_WIDTH, check_seed, check_types
 
 PEER_ALGOS = {"sb3-sac": "sac", "sb3-ppo": "ppo"}  # the spec's algo -> peer_train's --algo
 LIMITS = {"total_steps": 10**12, "eval_every": 10**12, "eval_episodes": 100_000,
           "threads": 256, "learning_starts": 10**12}
-MAX_WIDTH, MAX_LAYERS = 8192, 16
 
 
 @dataclass
@@ -56,7 +55,8 @@ class PeerConfig:
         return d
 
     def flags(self):
-        """peer_train's flags for this run (every field, so no default is relied on)."""
+        """peer_train's flags for this run: every field, and learning_starts and hidden
+        only when set (None leaves the runner's own)."""
         flags = ["--algo", PEER_ALGOS[self.algo], "--env", self.env, "--seed", str(self.seed),
                  "--steps", str(self.total_steps), "--eval-every", str(self.eval_every),
                  "--eval-episodes", str(self.eval_episodes), "--threads", str(self.threads)]
@@ -65,6 +65,11 @@ class PeerConfig:
         if self.hidden is not None:
             flags += ["--net-arch", *(str(h) for h in self.hidden)]
         return flags
+
+
+def is_peer(algo):
+    """Whether an ``algo`` value (from a spec or a saved config, any type) names a peer."""
+    return isinstance(algo, str) and algo in PEER_ALGOS
 
 
 def make_peer_config(variant=None, **values):

@@ -195,9 +195,9 @@ def config_class(algo):
     """The config dataclass of an algorithm: PPOConfig for "ppo", TEACConfig for "teac",
     PeerConfig for a peer's ("sb3-sac", "sb3-ppo": a run of the peer runner)."""
     from teac_np.training.config import TEACConfig
-    from teac_np.training.peer_config import PEER_ALGOS, PeerConfig
+    from teac_np.training.peer_config import PEER_ALGOS, PeerConfig, is_peer
 
-    if isinstance(algo, str) and algo in PEER_ALGOS:
+    if is_peer(algo):
         return PeerConfig
     if algo not in ("teac", "ppo"):
         raise ValueError(f"algo must be teac, ppo, {', '.join(PEER_ALGOS)}, got {algo!r}")
@@ -207,9 +207,9 @@ def config_class(algo):
 def any_from_dict(d):
     """A saved config of any algorithm (``algo`` picks which; none is TEAC)."""
     from teac_np.training.config import from_dict
-    from teac_np.training.peer_config import PEER_ALGOS, peer_from_dict
+    from teac_np.training.peer_config import is_peer, peer_from_dict
 
-    if isinstance(d, dict) and isinstance(d.get("algo"), str) and d["algo"] in PEER_ALGOS:
+    if isinstance(d, dict) and is_peer(d.get("algo")):
         return peer_from_dict(d)
     return ppo_from_dict(d) if algo_of(d) == "ppo" else from_dict(d)
 

@@ -17,6 +17,7 @@ import signal
 import subprocess
 import sys
 
+from teac_np.training.peer_config import PeerConfig
 from teac_np.training.progress import EXIT_STOPPED
 
 _PR_SET_PDEATHSIG = 1
@@ -32,8 +33,6 @@ class SweepError(ValueError):
 def train_argv(run, run_dir):
     """The ``teac-np train`` command of a run: resume if it has a checkpoint, else new. A
     peer's run is the peer runner's command, always new (a peer run cannot resume)."""
-    from teac_np.training.peer_config import PeerConfig
-
     if isinstance(run.config, PeerConfig):
         return [sys.executable, "-m", "teac_np.bench.peer_train", "--progress", "lines",
                 "--out", str(run_dir), *run.config.flags()]
@@ -80,8 +79,6 @@ def _die_with_parent():
 
 def start_run(run, run_dir):
     """Start the run's train process; returns the Popen (stdout, stderr as text pipes)."""
-    from teac_np.training.peer_config import PeerConfig
-
     run_dir.mkdir(parents=True, exist_ok=True)
     clear_partial(run_dir, peer=isinstance(run.config, PeerConfig))
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",

@@ -37,7 +37,7 @@ from pathlib import Path
 
 from teac_np.training.config import VARIANTS, TEACConfig, make_config
 from teac_np.training.envs import EnvError, trusted_env_id
-from teac_np.training.peer_config import PEER_ALGOS, make_peer_config
+from teac_np.training.peer_config import is_peer, make_peer_config
 from teac_np.training.ppo_config import config_class, make_ppo_config
 
 SECTIONS = ("base", "grid", "zip", "variants")
@@ -231,7 +231,7 @@ def _zip_axis(where, group, types):
 def _config(where, name, values):
     values = dict(values)
     ppo = values.get("algo") == "ppo"
-    peer = values.get("algo") in PEER_ALGOS
+    peer = is_peer(values.get("algo"))
     variant = values.pop("variant", "ppo" if ppo else None if peer else "teac")
     for key, value in values.items():
         if isinstance(value, str) and not _SAFE.match(value) and key != "env":
