@@ -30,9 +30,12 @@ figure1=$(with_runs $R/figure1_hopper $R/probe_log_std_floor $R/figure1_walker_c
   $R/figure1_walker_cheetah_floor)
 floor=$(with_runs $R/probe_log_std_floor)
 
+# PPO is a row of Figure 1's Hopper-v5 table (its 1M-step runs, evaluated every 10k: 80k, 90k
+# and 100k in the window), not a line of the figure, whose steps end at 100k
+ppo_row=$(with_runs $R/ppo_hopper)
 if [ -n "$figure1" ]; then
   teac-np plot $figure1 --by variant log_std_min --out $R/figure1.png
-  table $R/figure1.md teac-np summarize $figure1 --by variant log_std_min \
+  table $R/figure1.md teac-np summarize $figure1 $ppo_row --by variant log_std_min \
     --versus "variant=sac, log_std_min=-20.0"
   table $R/figure1_binds.md teac-np binds $figure1 --by variant log_std_min
 fi

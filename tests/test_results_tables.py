@@ -49,6 +49,7 @@ def _held(*paths):
 
 FIGURE1 = (R / "figure1_hopper", R / "probe_log_std_floor", R / "figure1_walker_cheetah",
            R / "figure1_walker_cheetah_floor")
+FIGURE1_TABLE = (*FIGURE1, R / "ppo_hopper")  # PPO is a row of the table, not a line
 FIGURE1_BY = ["variant", "log_std_min"]
 FLOOR = [R / "figure1_hopper" / "variant=teac", R / "probe_log_std_floor"]
 FIGURE4 = [R / "figure1_walker_cheetah" / "env=HalfCheetah-v5" / "variant=sac",
@@ -59,7 +60,7 @@ TABLES = {  # each committed table, and the call scripts/figures_and_tables.sh m
     "summary.md": lambda: summarize([R / "hopper"]),
     "divergence_candidates.md": lambda: summarize([R / "divergence_candidates" / "sweep"],
                                                   ["label"]),
-    "figure1.md": lambda: summarize(_held(*FIGURE1), FIGURE1_BY,
+    "figure1.md": lambda: summarize(_held(*FIGURE1_TABLE), FIGURE1_BY,
                                     "variant=sac, log_std_min=-20.0"),
     "figure1_binds.md": lambda: binds(_held(*FIGURE1), FIGURE1_BY),
     "default_floor.md": lambda: summarize(FLOOR, ["log_std_min"], "log_std_min=-20.0"),

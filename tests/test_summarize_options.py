@@ -132,3 +132,48 @@ def test_a_window_of_one_step_is_argparses_error_on_one_line(tmp_path, capsys):
     err = capsys.readouterr().err
     assert exit_info.value.code == 2 and err.count("\n") == 1, err
     assert "argument --window: expected 2 arguments" in err
+
+
+def test_a_field_of_another_algorithm_is_left_out_of_a_ppo_runs_label(tmp_path):
+    """PPO's runs beside SAC's in one table by ``--by variant log_std_min`` (PPO has no
+    log-std clamp): PPO's row is ``variant=ppo``, SAC's keeps its clamp. Bug caught: PPO's
+    runs refused for lacking the field, or labelled ``log_std_min=None``; or a misspelt
+    field, of no algorithm, let through instead of named."""
+    long_runs(tmp_path / "ppo", seeds=(0,))
+    sac = tmp_path / "sac" / "seed=0"
+    write_run(sac, [100.0] * 25, variant="sac")
+    config = json.loads((sac / "config.json").read_text())
+    config["config"]["log_std_min"] = -20.0
+    (sac / "config.json").write_text(json.dumps(config))
+    runs = find_runs([tmp_path / "ppo", tmp_path / "sac"])
+    assert sorted(group_runs(runs, by=["variant", "log_std_min"])) == [
+        "variant=ppo", "variant=sac, log_std_min=-20.0"]
+    with pytest.raises(ValueError, match="--by log_std_mn: run .* has no swept value or "
+                                         "config field 'log_std_mn'"):
+        group_runs(runs, by=["variant", "log_std_mn"])
+
+
+def test_a_group_on_another_evaluation_grid_names_its_own_step_in_the_mark_column(tmp_path):
+    """SAC evaluated every 4,000 steps beside PPO every 10,000, in one table: the 50k
+    column holds PPO's evaluation at 50,000 and SAC's at 48,000, and the header names the
+    step most groups share, so the other group's cell names its own. Bug caught: SAC's cell
+    empty ("—") because it has no evaluation at 50,000, another evaluation taken, or a step
+    left unnamed."""
+    long_runs(tmp_path / "ppo", seeds=(0,))
+    runs = [(tmp_path / "ppo" / "variant=ppo" / "seed=0", 10_000)]
+    for variant in ("sac", "teac"):
+        run = tmp_path / variant / "seed=0"
+        write_run(run, (np.arange(1, 26) * 4_000 / 100).tolist(), variant=variant)
+        runs.append((run, 4_000))
+    for run, every in runs:
+        config = json.loads((run / "config.json").read_text())
+        config["config"]["eval_every"] = every
+        (run / "config.json").write_text(json.dumps(config))
+    rows = {r["group"]: r for r in table_rows(summarize([tmp_path], by=["variant"]))}
+    assert rows["variant=ppo"]["return at 48,000"] == "100 (100–100) at 50,000"  # 50k / 500
+    assert rows["variant=sac"]["return at 48,000"] == "480 (480–480)"
+    assert rows["variant=teac"]["return at 100,000"] == "1000 (1000–1000)"
+    one_each = summarize([tmp_path / "ppo", tmp_path / "sac"], by=["variant"])
+    rows = {r["group"]: r for r in table_rows(one_each)}  # one group each: the later step
+    assert rows["variant=ppo"]["return at 50,000"] == "100 (100–100)"
+    assert rows["variant=sac"]["return at 50,000"] == "480 (480–480) at 48,000"

@@ -141,13 +141,30 @@ def run_labels(configs):
                        *(f"{k}={c.get(k)}" for k in varying[variant])]) for c in configs]
 
 
+def _any_algorithms_field(key):
+    """Whether ``key`` is a config field of some algorithm (TEAC's, PPO's or a peer's)."""
+    from dataclasses import fields
+
+    from teac_np.training.config import TEACConfig
+    from teac_np.training.peer_config import PeerConfig
+    from teac_np.training.ppo_config import PPOConfig
+
+    return any(key == f.name for cls in (TEACConfig, PPOConfig, PeerConfig)
+               for f in fields(cls))
+
+
 def _labels_by(loaded, by):
+    """Each run's label from the fields ``by``. A field of another algorithm's config (PPO
+    has no ``log_std_min``) is left out of a run's label; a field of no algorithm, neither
+    swept nor in the run's config, is an error that names it."""
     labels = []
     for run, _, config in loaded:
         parts = []
         for key in by:
             value = field_value(run, config, key)
             if value is None and key not in config:
+                if _any_algorithms_field(key):
+                    continue
                 raise ValueError(f"--by {key}: run {run} has no swept value or config field "
                                  f"{key!r}")
             parts.append(f"{key}={value}")

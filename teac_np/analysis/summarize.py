@@ -2,7 +2,9 @@
 
 Columns: seeds; the evaluation return at the last evaluation at or before each *mark*
 (mean and min–max over seeds; the marks are 50k and 100k steps unless ``marks`` names
-others, and the header names the evaluation step used); each run's *score*, the mean of
+others, and the header names the evaluation step used; a group evaluated on another grid
+names its own step in the cell, e.g. ``317 (232–407) at 50,000`` beside SAC's at
+48,000); each run's *score*, the mean of
 its evaluations in the score window (80k–100k unless ``window`` names another; a run
 counts only if it has every evaluation in the window), as the mean over seeds; the
 interquartile mean (IQM) and the mean of those scores, each with the 95% interval of
@@ -16,6 +18,8 @@ probability that a run of the group scores above a run of that group, P(better),
 "stopped early" column counts it). Headers name the window as ``80k–100k``, ``900k–1M``."""
 
 from __future__ import annotations
+
+from collections import Counter
 
 import numpy as np
 
@@ -101,12 +105,16 @@ def _scores(runs, window):
     return window_means(steps, values, window)
 
 
-def row(label, runs, marks, window=WINDOW):
+def row(label, runs, marks, window=WINDOW, headers=None):
+    """The group's Markdown row; ``headers`` are the steps the mark columns' headers name
+    (``marks`` when None), and a cell whose evaluation is at another step names its own."""
     steps, values = aligned(runs, "eval_return_mean")
     cells = [label, str(len(runs))]
-    for mark in marks:
-        where = np.flatnonzero(steps == mark) if mark is not None else []
-        cells.append(describe(values[:, where[0]]) if len(where) else "—")
+    for mark, header in zip(marks, marks if headers is None else headers, strict=True):
+        step = _group_step(mark, runs)
+        where = np.flatnonzero(steps == step) if step is not None else []
+        at = "" if step == header else f" at {step:,}"
+        cells.append(describe(values[:, where[0]]) + at if len(where) else "—")
     scores = window_means(steps, values, window)
     cells.append(describe(scores))
     robust = rl_stats.mean_and_iqm(scores)
@@ -121,6 +129,25 @@ def row(label, runs, marks, window=WINDOW):
     cells.append(", ".join(f"{s:,}" + (" (going)" if g else "") for s, g in
                            zip(last, going, strict=True)))
     return "| " + " | ".join(cells) + " |"
+
+
+def _group_step(mark, runs):
+    """The group's evaluation for a mark column: its last at or before ``mark`` on the
+    runs' grid (multiples of their ``eval_every``), so SAC's 48,000 (every 4,000) sits in
+    the column of PPO's 50,000 (every 10,000) in one table; ``mark`` itself when the runs'
+    configs do not share one ``eval_every``."""
+    everies = {config.get("eval_every") for _, _, config in runs}
+    every = everies.pop() if len(everies) == 1 else None
+    if mark is None or not isinstance(every, int) or isinstance(every, bool) or every <= 0:
+        return mark
+    return mark // every * every
+
+
+def _header_step(mark, groups):
+    """The step a mark column's header names: the one most groups are evaluated at (of
+    equally many, the latest), so one group on another grid is the cell that names its own."""
+    counts = Counter(_group_step(mark, runs) for runs in groups)
+    return max(counts, key=lambda step: (counts[step], -1 if step is None else step))
 
 
 def stopped_early(runs):
@@ -155,7 +182,8 @@ def summarize(paths, by=None, versus=None, window=None, marks=None):
         raise ValueError(f"--versus {versus}: no such group; the groups are "
                          f"{', '.join(groups)}")
     span = f"{step_text(window[0])}–{step_text(window[1])}"
-    head = ["group", "seeds", *(f"return at {m:,}" if m else "return at —" for m in marks),
+    headers = [_header_step(mark, groups.values()) for mark in marks]
+    head = ["group", "seeds", *(f"return at {m:,}" if m else "return at —" for m in headers),
             f"evaluations {span}, mean over seeds", "IQM [95% CI]", "mean [95% CI]",
             "stopped early",
             "α or β left [1e-3, 1e3]", "env-steps/s", "last step reached"]
@@ -163,7 +191,7 @@ def summarize(paths, by=None, versus=None, window=None, marks=None):
         head.append(f"{span} minus {versus} (95% Welch t interval); P(better) [95% CI]")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for label, runs in groups.items():
-        line = row(label, runs, marks, window)
+        line = row(label, runs, marks, window, headers)
         if versus is not None:
             ref = references[label]
             cell = ("no such group here" if ref is None else "reference" if ref == label
