@@ -1,21 +1,21 @@
 """``teac-np summarize``: the results table of a set of runs, one Markdown row per group.
 
-Columns: seeds; the evaluation return at the last evaluation at or before each *mark*
-(mean and min–max over seeds; the marks are 50k and 100k steps unless ``marks`` names
-others, and the header names the evaluation step used; a group evaluated on another grid
-names its own step in the cell, e.g. ``317 (232–407) at 50,000`` beside SAC's at
-48,000); each run's *score*, the mean of
-its evaluations in the score window (80k–100k unless ``window`` names another; a run
-counts only if it has every evaluation in the window), as the mean over seeds; the
-interquartile mean (IQM) and the mean of those scores, each with the 95% interval of
-rliable's stratified bootstrap (:mod:`teac_np.analysis.rl_stats`; one task, so it resamples
-the seeds); runs that stopped early (a sweep's runs still to be resumed are marked "going"
-and not counted); runs whose learned α or β left [1e-3, 1e3]; env-steps/s; the last step
-each run reached. With ``versus``, one more: the group's mean score minus that group's, with
-Welch's 95% t interval and the seeds on each side (:func:`welch_interval`), then the
-probability that a run of the group scores above a run of that group, P(better), with its
-95% bootstrap interval. A run that stopped early has no score and is left out of these (the
-"stopped early" column counts it). Headers name the window as ``80k–100k``, ``900k–1M``."""
+Columns: seeds; the evaluation return at the last evaluation at or before each *mark* (mean
+and min–max over seeds; the marks are 50k and 100k steps unless ``marks`` names others, and
+the header names the evaluation step used; a group evaluated on another grid names its own
+step in the cell, e.g. ``317 (232–407) at 50,000`` beside SAC's at 48,000); each run's
+*score*, the mean of its evaluations in the score window (80k–100k unless ``window`` names
+another; a run counts only if it has every evaluation in the window), as the mean over
+seeds; the interquartile mean (IQM) and the mean of those scores, each with the 95%
+interval of rliable's stratified bootstrap (:mod:`teac_np.analysis.rl_stats`; one task, so
+it resamples the seeds); runs that stopped early (a sweep's runs still to be resumed are
+marked "going" and not counted); runs whose learned α or β left [1e-3, 1e3]; env-steps/s;
+the last step each run reached. With ``versus``, one more: the group's mean score minus
+that group's, with Welch's 95% t interval and the seeds on each side
+(:func:`welch_interval`), then the probability that a run of the group scores above a run
+of that group, P(better), with its 95% bootstrap interval. A run that stopped early has no
+score and is left out of these (the "stopped early" column counts it). Headers name the
+window as ``80k–100k``, ``900k–1M``."""
 
 from __future__ import annotations
 
@@ -106,12 +106,12 @@ def _scores(runs, window):
 
 
 def row(label, runs, marks, window=WINDOW, headers=None):
-    """The group's Markdown row; ``headers`` are the steps the mark columns' headers name
-    (``marks`` when None), and a cell whose evaluation is at another step names its own."""
+    """The group's Markdown row: its return at each step of ``marks`` (its own evaluation
+    steps, :func:`_group_step`); ``headers`` are the steps the mark columns' headers name
+    (``marks`` when None), and a cell at another step names its own."""
     steps, values = aligned(runs, "eval_return_mean")
     cells = [label, str(len(runs))]
-    for mark, header in zip(marks, marks if headers is None else headers, strict=True):
-        step = _group_step(mark, runs)
+    for step, header in zip(marks, marks if headers is None else headers, strict=True):
         where = np.flatnonzero(steps == step) if step is not None else []
         at = "" if step == header else f" at {step:,}"
         cells.append(describe(values[:, where[0]]) + at if len(where) else "—")
@@ -143,10 +143,11 @@ def _group_step(mark, runs):
     return mark // every * every
 
 
-def _header_step(mark, groups):
-    """The step a mark column's header names: the one most groups are evaluated at (of
-    equally many, the latest), so one group on another grid is the cell that names its own."""
-    counts = Counter(_group_step(mark, runs) for runs in groups)
+def _header_step(steps):
+    """The step a mark column's header names, of the groups' ``steps`` for it: the one most
+    groups are evaluated at (of equally many, the latest), so one group on another grid is
+    the cell that names its own."""
+    counts = Counter(steps)
     return max(counts, key=lambda step: (counts[step], -1 if step is None else step))
 
 
@@ -182,7 +183,10 @@ def summarize(paths, by=None, versus=None, window=None, marks=None):
         raise ValueError(f"--versus {versus}: no such group; the groups are "
                          f"{', '.join(groups)}")
     span = f"{step_text(window[0])}–{step_text(window[1])}"
-    headers = [_header_step(mark, groups.values()) for mark in marks]
+    group_marks = {label: [_group_step(mark, runs) for mark in marks]
+                   for label, runs in groups.items()}
+    headers = [_header_step([steps[i] for steps in group_marks.values()])
+               for i in range(len(marks))]
     head = ["group", "seeds", *(f"return at {m:,}" if m else "return at —" for m in headers),
             f"evaluations {span}, mean over seeds", "IQM [95% CI]", "mean [95% CI]",
             "stopped early",
@@ -191,7 +195,7 @@ def summarize(paths, by=None, versus=None, window=None, marks=None):
         head.append(f"{span} minus {versus} (95% Welch t interval); P(better) [95% CI]")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for label, runs in groups.items():
-        line = row(label, runs, marks, window, headers)
+        line = row(label, runs, group_marks[label], window, headers)
         if versus is not None:
             ref = references[label]
             cell = ("no such group here" if ref is None else "reference" if ref == label
