@@ -95,6 +95,27 @@ if [ -n "$ppo" ]; then
   table $R/ppo_hopper.md teac-np summarize $ppo --by variant $versus \
     --window 900000 1000000 --marks 100000 1000000
 fi
+# the SAC final: sac-sb3 against sac-sb3-schedule over ten seeds (the screen's seeds 0-4 and
+# sac_final_hopper's 5-9, pooled: the two commits' updates are equal bit for bit), and
+# Stable-Baselines3's own SAC (sb3-sac) over seeds 0-9
+final_runs=$(with_runs $R/sac_final_hopper $R/sac_sb3_hopper)
+if [ -n "$final_runs" ]; then
+  final=$(with_runs $R/sac_screen_hopper/label=sac-sb3 $R/sac_screen_hopper/label=sac-sb3-schedule \
+    $final_runs)
+  teac-np plot $final --by label --out $R/sac_final_hopper.png
+  table $R/sac_final_hopper.md teac-np summarize $final --by label --versus label=sac-sb3
+fi
+# TEAC's update on sac-sb3's base (the paper's tau = 0.005, and the tau screen's 0.01 and
+# 0.05) against sac-sb3's ten seeds; how often its bound binds, and alpha
+teac_runs=$(with_runs $R/teac_sb3_base_hopper $R/teac_sb3_base_tau_hopper)
+if [ -n "$teac_runs" ]; then
+  teac_base=$(with_runs $R/sac_screen_hopper/label=sac-sb3 $R/sac_final_hopper/label=sac-sb3 \
+    $teac_runs)
+  teac-np plot $teac_base --by label --out $R/teac_sb3_base_hopper.png
+  table $R/teac_sb3_base_hopper.md teac-np summarize $teac_base --by label \
+    --versus label=sac-sb3
+  table $R/teac_sb3_base_binds.md teac-np binds $teac_base --by label
+fi
 # the first runs' and the divergence study's tables, printed again by the same summarize as
 # the others, so that every table has the same columns
 table $R/summary.md teac-np summarize $R/hopper

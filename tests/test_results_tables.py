@@ -56,6 +56,9 @@ FIGURE4 = [R / "figure1_walker_cheetah" / "env=HalfCheetah-v5" / "variant=sac",
            R / "figure1_walker_cheetah_floor" / "env=HalfCheetah-v5", R / "figure4_halfcheetah_tau"]
 FIGURE4_BY = ["variant", "tau"]
 FLOOR_TAU = [R / "probe_log_std_floor" / f"seed={k}" for k in range(3)]
+SAC_FINAL = (R / "sac_final_hopper", R / "sac_sb3_hopper")
+SAC_SB3 = (R / "sac_screen_hopper" / "label=sac-sb3", R / "sac_final_hopper" / "label=sac-sb3")
+TEAC_SB3_BASE = (R / "teac_sb3_base_hopper", R / "teac_sb3_base_tau_hopper")
 TABLES = {  # each committed table, and the call scripts/figures_and_tables.sh makes for it
     "summary.md": lambda: summarize([R / "hopper"]),
     "divergence_candidates.md": lambda: summarize([R / "divergence_candidates" / "sweep"],
@@ -84,6 +87,13 @@ TABLES = {  # each committed table, and the call scripts/figures_and_tables.sh m
         _held(R / "ppo_hopper", R / "ppo_hopper_sb3"), ["variant"],
         "variant=sb3-ppo" if _held(R / "ppo_hopper_sb3") else None,
         window=[900_000, 1_000_000], marks=[100_000, 1_000_000]),
+    "sac_final_hopper.md": lambda: summarize(
+        _held(R / "sac_screen_hopper" / "label=sac-sb3",
+              R / "sac_screen_hopper" / "label=sac-sb3-schedule", *SAC_FINAL), ["label"],
+        "label=sac-sb3"),
+    "teac_sb3_base_hopper.md": lambda: summarize(_held(*SAC_SB3, *TEAC_SB3_BASE), ["label"],
+                                                 "label=sac-sb3"),
+    "teac_sb3_base_binds.md": lambda: binds(_held(*SAC_SB3, *TEAC_SB3_BASE), ["label"]),
 }
 
 
