@@ -6,6 +6,8 @@ Issue 10, defects 5 and 6: through the real command line, no traceback, a non-ze
 from __future__ import annotations
 
 import importlib
+import json
+import os
 
 import numpy as np
 import pytest
@@ -286,3 +288,90 @@ def test_collect_sweep_refuses_a_destination_that_holds_the_sweep_or_is_a_file(
 def test_a_negative_seed_is_one_line_naming_seed(argv):
     code, _, err = run_cli(*argv, "--out", "unused")
     assert_one_line_error(code, err, "seed must be in 0..4,294,967,295, got -1")
+
+
+def _sweep_of_two_runs(tmp_path):
+    """A sweep of a finished run (config.json listing its environments), a failed one
+    (config.json listing none) and a running one; each with a checkpoint never copied."""
+    sweep = tmp_path / "sweep"
+    runs = {"label=a/seed=0": "finished", "label=a/seed=1": "failed", "label=b/seed=0": "running"}
+    sweep.mkdir()
+    (sweep / "sweep.json").write_text(json.dumps(
+        {"runs": {name: {"state": state} for name, state in runs.items()}}))
+    for name in runs:
+        (sweep / name).mkdir(parents=True)
+        listed = [{"python": "3.11"}] if name.endswith("seed=0") else []
+        (sweep / name / "config.json").write_text(json.dumps({"environments": listed}))
+        (sweep / name / "progress.csv").write_text(f"step\n{len(name)}\n")
+        (sweep / name / "checkpoint.npz").write_bytes(b"weights")
+    os.utime(sweep / "label=a/seed=0" / "progress.csv", ns=(1_000_000_000, 2_000_000_000))
+    return sweep
+
+
+def test_collect_sweep_copies_finished_and_failed_runs_results_only(capsys, tmp_path):
+    from helpers_scripts import load_script
+
+    sweep, dest = _sweep_of_two_runs(tmp_path), tmp_path / "dest"
+    assert load_script("collect_sweep").main([str(sweep), str(dest)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out == ["label=a/seed=0 (finished)", "label=a/seed=1 (failed)"]
+    copied = sorted(str(p.relative_to(dest)) for p in dest.rglob("*") if p.is_file())
+    assert copied == ["label=a/seed=0/config.json", "label=a/seed=0/progress.csv",
+                      "label=a/seed=1/config.json", "label=a/seed=1/environment.json",
+                      "label=a/seed=1/progress.csv", "sweep.json"]
+    for name in ("sweep.json", "label=a/seed=0/config.json", "label=a/seed=1/progress.csv"):
+        assert (dest / name).read_bytes() == (sweep / name).read_bytes(), name
+    assert (dest / "label=a/seed=0/progress.csv").stat().st_mtime_ns == 2_000_000_000
+
+
+def _make_bad(sweep, part, kind, outside):
+    """Turn ``sweep/part`` into ``kind``: a link to a copy inside the sweep or outside it,
+    a FIFO, or a directory."""
+    path = sweep / part
+    if kind == "fifo":
+        path.unlink()
+        os.mkfifo(path)
+        return
+    if kind == "directory":
+        path.unlink()
+        path.mkdir()
+        return
+    target = (outside if kind == "link outside" else sweep / "elsewhere") / part.replace("/", "_")
+    target.parent.mkdir(exist_ok=True)
+    os.rename(path, target)
+    path.symlink_to(target)
+
+
+@pytest.mark.parametrize("part, kind, words", [
+    ("sweep.json", "link outside", "is a symbolic link to {target} (outside SWEEP_DIR)"),
+    ("sweep.json", "link inside", "is a symbolic link to {target}; collect follows none"),
+    ("sweep.json", "fifo", "is not a regular file"),
+    ("sweep.json", "directory", "is not a regular file"),
+    ("label=a", "link outside", "is a symbolic link to {target} (outside SWEEP_DIR)"),
+    ("label=a/seed=1", "link inside", "is a symbolic link to {target}; collect follows none"),
+    ("label=a/seed=1", "link outside", "is a symbolic link to {target} (outside SWEEP_DIR)"),
+    ("label=a/seed=1/config.json", "link outside", "is a symbolic link to {target} (outside"),
+    ("label=a/seed=1/progress.csv", "link inside", "is a symbolic link to {target}; collect"),
+    ("label=a/seed=1/progress.csv", "fifo", "is not a regular file"),
+    ("label=a/seed=1/config.json", "directory", "is not a regular file"),
+])
+def test_collect_sweep_refuses_a_link_or_a_special_file_and_copies_nothing(
+        capsys, tmp_path, part, kind, words):
+    """A sweep directory is untrusted input: a symbolic link anywhere below SWEEP_DIR, or a
+    copied file that is not a regular file, is refused in one line before anything is
+    written (a link to /etc/passwd, or to a run of another sweep, is never copied)."""
+    from helpers_scripts import load_script
+
+    sweep, outside = _sweep_of_two_runs(tmp_path), tmp_path / "outside"
+    outside.mkdir()
+    if part == "sweep.json" and kind != "link outside":
+        record = (sweep / part).read_text()
+    _make_bad(sweep, part, kind, outside)
+    if part == "sweep.json" and kind == "link inside":
+        assert (sweep / part).read_text() == record  # a readable record, refused all the same
+    target = os.path.realpath(sweep / part)
+    dest = tmp_path / "dest"
+    code = load_script("collect_sweep").main([str(sweep), str(dest)])
+    err = capsys.readouterr().err
+    assert_one_line_error(code, err, f"{sweep / part}: {words.format(target=target)}")
+    assert not dest.exists()
