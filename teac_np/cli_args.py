@@ -5,11 +5,18 @@ argparse prints its usage block before an error; here the error is the whole out
 every other input error of the project: ``PROG: error: MESSAGE`` on stderr, exit 2.
 ``--help`` is argparse's. Subparsers made by ``add_subparsers().add_parser`` are of their
 parent's class, so a top-level parser of this class covers every subcommand.
+
+An unknown flag is named even when a required argument is missing too (``teac-np --bogus``:
+"unrecognized arguments: --bogus", and so for a subcommand's: ``teac-np eval --bogus``);
+argparse itself reports only the missing argument ("the following arguments are required:
+command"), which hides the mistyped flag.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
+import sys
 
 EXIT_USAGE = 2  # argparse's exit status for a bad command line
 
@@ -21,3 +28,27 @@ class OneLineParser(argparse.ArgumentParser):
         """Print ``PROG: error: MESSAGE`` (whitespace collapsed to single spaces) to stderr
         and exit 2."""
         self.exit(EXIT_USAGE, f"{self.prog}: error: {' '.join(message.split())}\n")
+
+    def parse_args(self, args=None, namespace=None):
+        """argparse's, after a first parse with no argument required (of this parser or of
+        any subcommand's): if that one finds an unknown argument, its error names it."""
+        args = sys.argv[1:] if args is None else list(args)
+        required = list(_required_actions(self))
+        for action in required:
+            action.required = False
+        try:
+            super().parse_args(args, copy.copy(namespace))
+        finally:
+            for action in required:
+                action.required = True
+        return super().parse_args(args, namespace)
+
+
+def _required_actions(parser):
+    """The required arguments of ``parser`` and of each of its subcommands' parsers."""
+    for action in parser._actions:
+        if action.required:
+            yield action
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                yield from _required_actions(sub)

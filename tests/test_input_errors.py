@@ -123,12 +123,14 @@ def test_eval_video_errors_through_the_cli(run, tmp_path, video, words):
 TEAC_NP = "teac_np.cli"
 BAD_COMMAND_LINES = [
     ("teac-np", TEAC_NP, ["--bogus", "gradcheck"]),
+    ("teac-np", TEAC_NP, ["--bogus"]),
     ("teac-np", TEAC_NP, []),
     ("teac-np", TEAC_NP, ["train", "--out", "r", "--bogus"]),
     ("teac-np", TEAC_NP, ["train", "--algo", "ppo", "--out", "r", "--bogus"]),
     ("teac-np train", TEAC_NP, ["train", "--tau", "x"]),
     ("teac-np", TEAC_NP, ["eval", "ck.npz", "--bogus"]),
     ("teac-np eval", TEAC_NP, ["eval"]),
+    ("teac-np", TEAC_NP, ["eval", "--bogus"]),
     ("teac-np", TEAC_NP, ["plot", "r", "--out", "f.png", "--bogus"]),
     ("teac-np plot", TEAC_NP, ["plot", "r"]),
     ("teac-np", TEAC_NP, ["bench", "--bogus"]),
@@ -145,6 +147,7 @@ BAD_COMMAND_LINES = [
     ("python -m teac_np.bench.peer_train", "teac_np.bench.peer_train",
      ["--algo", "sac", "--out", "r", "--bogus"]),
     ("python -m teac_np.bench.peer_train", "teac_np.bench.peer_train", []),
+    ("python -m teac_np.bench.peer_train", "teac_np.bench.peer_train", ["--bogus"]),
     ("python -m teac_np.bench.sb3_sac", "teac_np.bench.sb3_sac", ["--bogus"]),
     ("python -m teac_np.bench.peers", "teac_np.bench.peers", ["--peer", "sb3", "--bogus"]),
     ("python -m teac_np.bench.peers", "teac_np.bench.peers", []),
@@ -162,6 +165,7 @@ BAD_COMMAND_LINES = [
     ("python scripts/reference_arrays.py", "scripts/reference_arrays", ["save"]),
     ("python scripts/collect_sweep.py", "scripts/collect_sweep", ["s", "d", "--bogus"]),
     ("python scripts/collect_sweep.py", "scripts/collect_sweep", ["s"]),
+    ("python scripts/collect_sweep.py", "scripts/collect_sweep", ["--bogus"]),
     ("python scripts/trace_kl_spikes.py", "scripts/trace_kl_spikes", ["10", "--bogus"]),
     ("python scripts/trace_kl_spikes.py", "scripts/trace_kl_spikes", []),
     ("python scripts/trace_target_terms.py", "scripts/trace_target_terms",
@@ -205,6 +209,25 @@ def test_help_is_still_argparse_usage_and_exit_0(capsys, argv):
         cli.main(argv)
     out = capsys.readouterr().out
     assert exit_info.value.code == 0 and out.startswith("usage: teac-np"), out
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--bogus"], "teac-np: error: unrecognized arguments: --bogus"),
+    (["eval", "--bogus"], "teac-np: error: unrecognized arguments: --bogus"),
+    (["train", "--bogus"], "teac-np: error: unrecognized arguments: --bogus"),
+    ([], "teac-np: error: the following arguments are required: command"),
+    (["bogus"], "teac-np: error: argument command: invalid choice: 'bogus' (choose from "),
+    (["eval"], "teac-np eval: error: the following arguments are required: checkpoint"),
+])
+def test_an_unknown_flag_is_named_even_when_an_argument_is_missing(capsys, argv, message):
+    """argparse alone reports the missing subcommand or positional first, so ``teac-np
+    --bogus`` read "the following arguments are required: command"; with no unknown flag
+    the missing argument is still what is named."""
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(argv)
+    err = capsys.readouterr().err
+    assert_one_line_error(exit_info.value.code, err)
+    assert err.startswith(message), err
 
 
 def test_every_command_and_script_has_a_bad_command_line_above():
