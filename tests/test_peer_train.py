@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import builtins
 import csv
 import json
+import signal
 
 import numpy as np
 import pytest
@@ -14,7 +16,7 @@ pytest.importorskip("stable_baselines3", reason="the bench extra is not installe
 from teac_np.bench import peer_train  # noqa: E402
 from teac_np.training.envs import make_env  # noqa: E402
 from teac_np.training.evaluate import deterministic_returns  # noqa: E402
-from teac_np.training.progress import CSV_COLUMNS  # noqa: E402
+from teac_np.training.progress import CSV_COLUMNS, install_sigint  # noqa: E402
 
 SMALL = ["--steps", "600", "--eval-every", "200", "--eval-episodes", "2",
          "--learning-starts", "200", "--net-arch", "16", "16"]
@@ -98,6 +100,54 @@ def test_ctrl_c_stops_a_peer_run_with_exit_130_and_one_line(tmp_path, capsys, mo
     assert peer_train.main(["--algo", "sac", "--out", str(tmp_path / "r"), *SMALL]) == 130
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "stopped before step 600" in err
+
+
+@pytest.mark.parametrize("second, exits", [("pending", False), ("raised", False),
+                                           ("signalled", False), ("signalled", True)])
+def test_a_second_ctrl_c_while_the_first_is_reported_ends_the_same_way(tmp_path, capsys,
+                                                                      monkeypatch, second,
+                                                                      exits):
+    """A sweep's driver passes each of its Ctrl-Cs on to the run, so a second one can come
+    while the first is handled: exit 130 still, and no traceback. One pending before SIGINT
+    is ignored is caught (and the line still printed); while the line is printed SIGINT is
+    ignored (a real one does nothing) and a KeyboardInterrupt raised cuts it short; then
+    the caller's handler is back, or, in a process that ends with main's code, SIGINT stays
+    ignored through the interpreter's exit (torch's exit callbacks)."""
+    def interrupted(args, settings):
+        raise KeyboardInterrupt
+
+    seen, ignored = [], []
+
+    def pending_then_ignored(handler):
+        if second == "pending" and not ignored:
+            ignored.append("pending")
+            raise KeyboardInterrupt
+        return install_sigint(handler)
+
+    def interrupted_print(*words, **kwargs):
+        seen.append(signal.getsignal(signal.SIGINT))
+        if second == "raised":
+            raise KeyboardInterrupt
+        if second == "signalled":
+            signal.raise_signal(signal.SIGINT)
+        builtins.print(*words, **kwargs)
+
+    monkeypatch.setattr(peer_train, "train_peer", interrupted)
+    monkeypatch.setattr(peer_train, "install_sigint", pending_then_ignored)
+    monkeypatch.setattr(peer_train, "print", interrupted_print, raising=False)
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)  # Python's own
+    try:
+        code = peer_train.main(["--algo", "sac", "--out", str(tmp_path / "r"), *SMALL],
+                               exits=exits)
+    except KeyboardInterrupt:
+        pytest.fail("the second Ctrl-C escaped main")
+    finally:
+        after = signal.signal(signal.SIGINT, before)
+    err = capsys.readouterr().err
+    assert code == 130 and "Traceback" not in err, err
+    assert seen == [signal.SIG_IGN]
+    assert after is (signal.SIG_IGN if exits else signal.default_int_handler)
+    assert ("stopped before step 600" in err) == (second != "raised"), err
 
 
 @pytest.mark.parametrize("flag, value, words", [

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 import time
 from collections import deque
@@ -39,6 +40,7 @@ from teac_np.training.progress import (
     LINE_EVERY,
     ProgressLines,
     append_row,
+    install_sigint,
 )
 from teac_np.training.provenance import code_commit, environment
 
@@ -236,7 +238,11 @@ def _error(message):
     return 2
 
 
-def main(argv=None):
+def main(argv=None, *, exits=False):
+    """The command line; ``exits``: the process ends with main's code (``python -m``), so
+    after a Ctrl-C, SIGINT stays ignored to the end: a second one during the interpreter's
+    exit (torch's exit callbacks) prints nothing either. Otherwise the caller's handler is
+    put back."""
     args = build_parser().parse_args(argv)
     settings = dict(ALGOS[args.algo])
     if args.learning_starts is not None:
@@ -257,12 +263,23 @@ def main(argv=None):
     except (PeerError, EnvError) as exc:
         return _error(str(exc))
     except KeyboardInterrupt:  # a peer run cannot resume: the next sweep makes it again
-        print(f"{PROG}: stopped before step {args.steps:,}; a peer run cannot resume, so "
-              f"{args.out} is to be made again", file=sys.stderr)
+        previous = None
+        try:  # a second Ctrl-C (a sweep's driver passes each of its own on) changes nothing
+            try:
+                previous = install_sigint(signal.SIG_IGN)
+            except KeyboardInterrupt:  # the second, pending before SIGINT was ignored
+                previous = install_sigint(signal.SIG_IGN)
+            print(f"{PROG}: stopped before step {args.steps:,}; a peer run cannot resume, so "
+                  f"{args.out} is to be made again", file=sys.stderr)
+        except KeyboardInterrupt:  # a third, or one raised while printing: the line is cut
+            pass
+        finally:
+            if previous is not None and not exits:
+                signal.signal(signal.SIGINT, previous)
         return EXIT_STOPPED
     print(f"peer run written to {out}")
     return 0
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(main(exits=True))
