@@ -97,11 +97,13 @@ if [ -n "$ppo" ]; then
 fi
 # the SAC final: sac-sb3 against sac-sb3-schedule over ten seeds (the screen's seeds 0-4 and
 # sac_final_hopper's 5-9, pooled: the two commits' updates are equal bit for bit), and
-# Stable-Baselines3's own SAC (sb3-sac) over seeds 0-9
-final_runs=$(with_runs $R/sac_final_hopper $R/sac_sb3_hopper)
+# Stable-Baselines3's own SAC (sb3-sac) over seeds 0-9; and the critic loss's 1/2 alone over
+# ten seeds (the numerics split's 0-4 and the calibration's 5-9), a change Adam undoes but for
+# its epsilon: the noise floor of a ten-seed comparison
+final_runs=$(with_runs $R/sac_final_hopper $R/sac_sb3_hopper $R/sac_half_calibration_hopper)
 if [ -n "$final_runs" ]; then
   final=$(with_runs $R/sac_screen_hopper/label=sac-sb3 $R/sac_screen_hopper/label=sac-sb3-schedule \
-    $final_runs)
+    $R/sac_screen_hopper_numerics/label=sac-sb3-schedule-half $final_runs)
   teac-np plot $final --by label --out $R/sac_final_hopper.png
   table $R/sac_final_hopper.md teac-np summarize $final --by label --versus label=sac-sb3
 fi
