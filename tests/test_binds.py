@@ -15,9 +15,10 @@ from teac_np.training.progress import CSV_COLUMNS
 
 
 def write_bind_run(run_dir, fraction, alpha, kl_max, ret, tau=0.005, learn_alpha=True,
-                   env="Hopper-v5"):
+                   env="Hopper-v5", kl=lambda k: 0.0, beta=lambda k: 0.0):
     """25 evaluations 4k apart; updates start after the first (150, then 4,000 per row);
-    ``fraction``, ``alpha`` and ``kl_max`` give row k's values."""
+    ``fraction``, ``alpha``, ``kl_max``, ``kl`` (the last block's batch exact KL) and
+    ``beta`` give row k's values."""
     run_dir.mkdir(parents=True)
     config = {"variant": "teac", "tau": tau, "seed": 0, "total_steps": 100_000,
               "env": env, "learn_alpha": learn_alpha, "learn_beta": True}
@@ -29,7 +30,8 @@ def write_bind_run(run_dir, fraction, alpha, kl_max, ret, tau=0.005, learn_alpha
             row = dict.fromkeys(CSV_COLUMNS, 0.0)
             updates = 0 if k == 0 else 150 + 4_000 * (k - 1)
             row.update(step=4_000 * (k + 1), wall_time=k + 1.0, eval_return_mean=ret,
-                       alpha=alpha(k), updates=updates, kl_exact_max=kl_max(k) if k else "nan",
+                       alpha=alpha(k), beta=beta(k), kl_exact=kl(k), updates=updates,
+                       kl_exact_max=kl_max(k) if k else "nan",
                        kl_over_tau=fraction(k) if k else "nan")
             writer.writerow(row)
 
@@ -58,9 +60,13 @@ def test_binds_table_reports_fractions_kl_alpha_return_and_correlations(tmp_path
     # its α falls to 0; a SAC run (α not learned) is in the table but not the correlations
     early = lambda k: 1.0 if k < 20 else 0.0  # noqa: E731  rows 20..24 are steps 84k..100k
     for seed, ret in enumerate((900.0, 1000.0)):
+        # the last block's KL is 0.001 k (row 0, before any update, logs 0.7: not counted)
+        # and β ends at 0.2 and 0.4
         write_bind_run(tmp_path / "tau=0.001" / f"seed={seed}", early,
                        lambda k, s=seed: 1.0 + k * (4 + s) / 24,  # last: 5 and 6
-                       lambda k: 0.5 if k == 3 else 0.01, ret, tau=0.001)
+                       lambda k: 0.5 if k == 3 else 0.01, ret, tau=0.001,
+                       kl=lambda k: 0.001 * k if k else 0.7,
+                       beta=lambda k, s=seed: 0.2 * (s + 1) * k / 24)
         write_bind_run(tmp_path / "tau=1.0" / f"seed={seed}", lambda k: 0.0,
                        lambda k: max(0.0, 1.0 - k / 10), lambda k: 0.02, ret + 1000, tau=1.0)
     write_bind_run(tmp_path / "tau=2.0" / "seed=0", lambda k: 0.0, lambda k: 0.0,
@@ -75,6 +81,8 @@ def test_binds_table_reports_fractions_kl_alpha_return_and_correlations(tmp_path
     assert small["the same, after 80k"] == "0.0% (0.0%–0.0%)"
     assert small["largest batch exact KL"] == "0.5 (0.5–0.5)"
     assert small["α at the last evaluation"] == "5.5 (5–6)"
+    assert small["batch exact KL, mean over evaluations"] == "0.0125 (0.0125–0.0125)"  # k 1..24
+    assert small["β at the last evaluation"] == "0.3 (0.2–0.4)"
     assert small["evaluations 80k–100k, mean over seeds"] == "950 (900–1000)"
     assert rows["tau=1.0"]["updates with exact KL > τ"] == "0.0% (0.0%–0.0%)"
     assert rows["tau=1.0"]["α at the last evaluation"] == "0 (0–0)"

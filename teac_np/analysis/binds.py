@@ -11,6 +11,12 @@ reports Spearman's rank correlation of that return with the exceeding fraction a
 the last α; over several environments, one per environment (their returns are on other
 scales). Pooled across τ, a correlation mostly tells the groups apart.
 
+How far the policy moves per update, and what holds it: each row's ``kl_exact`` is the
+batch exact KL of the last block of updates before that evaluation (one update at one
+update per step), so its mean over a run's rows with updates samples the run's one-update
+KL, which a binding bound holds near τ; and β at the last evaluation stands beside α, since
+the actor's loss weighs log π by α + β and log π_θ̂ by α (Eq. 45).
+
 A batch KL above τ is not yet the bound binding: when the constraint holds with equality on
 average, about half the batches exceed it. The fraction reads as: near 0, the bound is slack
 (Eq. 49 then drives α to 0 and the update is SAC's); near ½, it is active; near 1, it is
@@ -65,13 +71,26 @@ def _ranks(v):
     return ranks
 
 
+def mean_block_kl(prog):
+    """The mean over a run's rows with updates of ``kl_exact``, the batch exact KL of the
+    last block before each evaluation; NaN when the run logged none."""
+    if "kl_exact" not in prog or "updates" not in prog:
+        return float("nan")
+    kl = prog["kl_exact"][np.diff(prog["updates"], prepend=0.0) > 0]
+    kl = kl[np.isfinite(kl)]
+    return float(kl.mean()) if kl.size else float("nan")
+
+
 def run_numbers(prog):
-    """Per run: binding fraction (all updates, after 80k), largest batch KL, last α."""
+    """Per run: binding fraction (all updates, after 80k), largest batch KL, the mean
+    last-block KL, last α and last β."""
     largest = prog.get("kl_exact_max")
     finite = largest[np.isfinite(largest)] if largest is not None else np.array([])
+    last = {name: float(prog[name][-1]) if name in prog else float("nan")
+            for name in ("alpha", "beta")}
     return {"binds": binding_fraction(prog), "binds_late": binding_fraction(prog, WINDOW[0]),
             "kl_max": float(finite.max()) if finite.size else float("nan"),
-            "alpha": float(prog["alpha"][-1]) if "alpha" in prog else float("nan")}
+            "kl_mean": mean_block_kl(prog), **last}
 
 
 def binds(paths, by=None):
@@ -79,7 +98,8 @@ def binds(paths, by=None):
     ``paths``, grouped by ``by``, with the correlations over all runs below it."""
     groups = group_runs(find_runs(paths), by)
     head = ["group", "seeds", "updates with exact KL > τ", "the same, after 80k",
-            "largest batch exact KL", "α at the last evaluation",
+            "largest batch exact KL", "batch exact KL, mean over evaluations",
+            "α at the last evaluation", "β at the last evaluation",
             "evaluations 80k–100k, mean over seeds"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     envs, returns, fractions, alphas = [], [], [], []
@@ -97,7 +117,9 @@ def binds(paths, by=None):
                  describe([100 * n["binds"] for n in numbers], fmt="{:.1f}%"),
                  describe([100 * n["binds_late"] for n in numbers], fmt="{:.1f}%"),
                  describe([n["kl_max"] for n in numbers], fmt="{:.3g}"),
+                 describe([n["kl_mean"] for n in numbers], fmt="{:.3g}"),
                  describe([n["alpha"] for n in numbers], fmt="{:.3g}"),
+                 describe([n["beta"] for n in numbers], fmt="{:.3g}"),
                  describe(score)]
         lines.append("| " + " | ".join(cells) + " |")
     envs, returns = np.array(envs), np.array(returns)
