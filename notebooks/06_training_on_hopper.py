@@ -11,15 +11,16 @@
 # %% [markdown]
 # # 6. Training on Hopper
 #
-# Algorithm 1 inside the published code's schedule (uniform random actions first, then
-# blocks of 50 updates every 50 steps, deterministic evaluations), on Gymnasium's
-# Hopper-v5. This notebook teaches how to
+# Algorithm 1 inside the `teac` preset's schedule, Stable-Baselines3's (10,000 uniform
+# random actions first, then one update per environment step, deterministic evaluations),
+# on Gymnasium's Hopper-v5. This notebook teaches how to
 #
 # * build a run from `teac_np.training.config.make_config` and train it from the notebook with live
 #   progress (`teac_np.training.loop.Trainer(config, out_dir).run(progress=True)`);
 # * read what a run logs (`progress.csv`: one row per evaluation, with the diagnostics of
-#   the last update block — α, β, the sample and the exact KL(π_θ ‖ π_θ̂), the entropy
-#   estimate −mean log π and its bound η, the dual function of Eq. 15);
+#   the last update block, here one update — α, β, the sample and the exact
+#   KL(π_θ ‖ π_θ̂), the entropy estimate −mean log π and its bound η, the dual function of
+#   Eq. 15);
 # * draw the learning curve and the diagnostics figure (`teac_np.analysis.plotting`);
 # * answer a question the paper leaves open: **is the trust region ever active?** With θ̂
 #   one gradient step behind θ (Algorithm 1, line 13), is KL(π_θ ‖ π_θ̂) ever near τ, and
@@ -58,9 +59,9 @@ print("this run writes to:", RUN_DIR)
 # %% [markdown]
 # ## The configuration
 #
-# Table 1 and the published code's schedule are the defaults; only the run length, the
-# evaluation schedule and (in small mode) the sizes change. Every field has a one-line
-# description, the same text the command line shows as help.
+# Table 1 and the `teac` preset's base (SB3's schedule and numerics) are the defaults; only
+# the run length, the evaluation schedule and (in small mode) the sizes change. Every field
+# has a one-line description, the same text the command line shows as help.
 
 # %%
 if SMALL:
@@ -136,9 +137,12 @@ display(Image(filename=str(diag_png)))
 #
 # The KL constraint is active when KL(π_θ ‖ π_θ̂) reaches τ; only then does Eq. 47 push α
 # up. Below: the exact KL (from the Gaussian parameters, notebook 2) and the sample
-# estimate mean(log π_θ − log π_θ̂) against τ, and α. If the KL stays below τ, each update
-# lowers α by lr_α (τ − KL): the predicted total (each logged block's mean KL standing in
-# for all the updates since the previous evaluation) is compared with what α did.
+# estimate mean(log π_θ − log π_θ̂) against τ, and α. If the KL stays below τ, Eq. 49's
+# plain step lowers α by lr_α (τ − KL) per update: the predicted total (each logged block's
+# mean KL standing in for all the updates since the previous evaluation) is compared with
+# what α did. The `teac` preset steps α by Adam instead, whose step is about lr_α in size
+# whatever the gap (`derivations/dual_function.md`), so there α moves further than this
+# prediction.
 
 # %%
 logged = np.isfinite(progress["kl_exact"])
@@ -184,8 +188,10 @@ savefig(fig, "06_trust_region.png")
 # now (`results/hopper/README.md`):
 # * `teac_seed<k>` is `teac-paper`, the paper as written (β and α by Eq. 49's plain step,
 #   log-std clamp −20), which `make_config("paper")` makes;
-# * `sac_seed<k>` is `sac-eq48`, α ≡ 0 with β by Eq. 48's plain projected step, which
-#   `make_config("sac", dual_param="direct", dual_optimizer="sgd")` makes.
+# * `sac_seed<k>` is `sac-eq48`, α ≡ 0 with β by Eq. 48's plain projected step at the
+#   published code's schedule, which `make_config("sac", dual_param="direct",
+#   dual_optimizer="sgd", update_after=1000, update_every=50, critic_loss_half=False,
+#   tanh_eps=0.0)` makes.
 #
 # The environment variable `TEAC_NP_RESULTS_DIR` points the notebook elsewhere (the tests
 # use it).

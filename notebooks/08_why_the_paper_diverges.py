@@ -26,8 +26,8 @@
 # 4. how Eq. 49's plain step turns one such batch into a jump of α, and why Adam does not;
 # 5. that `teac-dual-adam` (Adam on the duals, log-std ≥ −20) meets the same collapse, that
 #    Adam's bounded step comes from α standing still for tens of thousands of updates after
-#    it, and that a floor on the log-std (`teac-floor`, the `teac` preset) stops the
-#    collapse at its source.
+#    it, and that a floor on the log-std (`teac-floor`, whose update the `teac` preset
+#    runs) stops the collapse at its source.
 #
 # `derivations/divergence.md` has the same story with all the numbers.
 
@@ -232,8 +232,10 @@ for lo, hi in ((0, 5_000), (5_500, 6_000), (30_000, 31_000), (54_000, 55_000)):
 # * Compare the divergence study's candidates: `teac-np summarize
 #   results/divergence_candidates/sweep --by label`.
 # * Replay `teac-dual-adam` to its spike: `python scripts/trace_target_terms.py teac.npz 0
-#   72000 --log-std-min -20` (about ten minutes), and look for the states whose log-std
-#   collapses; without the flag the replay is `teac-floor`, which floors it at −5.
+#   72000 --log-std-min -20 --beta-param direct --update-after 1000 --update-every 50
+#   --no-critic-loss-half --tanh-eps 0` (about ten minutes), and look for the states whose
+#   log-std collapses; without `--log-std-min -20` the replay is `teac-floor`, which floors
+#   it at −5.
 # * Compare the floor with `teac-dual-adam` over 5 seeds: `teac-np summarize
 #   results/figure1_hopper/variant=teac results/probe_log_std_floor --by log_std_min
 #   --versus log_std_min=-20.0`.

@@ -4,8 +4,10 @@
     python scripts/reference_arrays.py compare REF.npz   # at another
 
 Cases run on the ``paper`` variant unless they name another (the case called ``teac`` is
-teac-paper, the paper as written; ``dual-adam`` is teac-dual-adam, and the ``teac`` preset,
-teac-floor, adds a log-std floor of −5 to it). Each case
+teac-paper, the paper as written; ``dual-adam`` is teac-dual-adam, and ``teac-floor`` adds a
+log-std floor of −5 to it). ``teac-preset`` and ``sac-preset`` are whatever the ``teac`` and
+``sac`` presets are at the commit that runs them, so they move when a preset does; every
+other case names its fields and stays one configuration across commits. Each case
 builds an agent for Hopper's dimensions (11, 3) with Table 1's networks, runs updates on
 fixed synthetic batches and records the diagnostics of every update, the acted actions and
 the final agent state. ``compare`` prints the largest difference per case and exits 1
@@ -31,9 +33,13 @@ except ImportError:  # a commit before it: argparse's own errors
     from argparse import ArgumentParser as OneLineParser
 
 CASES = {
-    "teac": {}, "sac-eq48": {"variant": "sac", "dual_param": "direct", "dual_optimizer": "sgd"},
-    "sac-haarnoja": {"variant": "sac"},
+    "teac": {}, "sac-eq48": {"variant": "sac", "dual_param": "direct", "dual_optimizer": "sgd",
+                               "critic_loss_half": False, "tanh_eps": 0.0},
+    "sac-haarnoja": {"variant": "sac", "critic_loss_half": False, "tanh_eps": 0.0},
     "sac-sb3-numerics": {"variant": "sac", "critic_loss_half": True, "tanh_eps": 1e-6},
+    "teac-floor": {"variant": "teac", "beta_param": None, "critic_loss_half": False,
+                   "tanh_eps": 0.0},
+    "teac-preset": {"variant": "teac"}, "sac-preset": {"variant": "sac"},
     "trust-region": {"variant": "trust-region"},
     "published-code": {"variant": "published-code"}, "dual-adam": {"dual_optimizer": "adam"},
     "more": {"eta_rule": "more"}, "gac": {"eta_rule": "gac"}, "refresh3": {"old_policy_refresh": 3},

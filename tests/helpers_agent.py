@@ -23,8 +23,11 @@ H, TOL = 1e-4, 1e-5
 
 
 def make_agent(variant="paper", perturb_old=0.1, seed=0, **overrides):
-    """A float64 agent with (16, 16) networks and, by default, θ̂ ≠ θ."""
-    overrides = {"alpha_init": 0.7, "beta_init": 0.4, **VARIANT_PRESETS[variant], **overrides}
+    """A float64 agent with (16, 16) networks and, by default, θ̂ ≠ θ. The objectives here
+    are the paper's, so the agent keeps the paper's numerics (Eq. 42 without a ½, the exact
+    tanh correction) unless a test overrides them, whatever its variant's preset sets."""
+    overrides = {"alpha_init": 0.7, "beta_init": 0.4, **VARIANT_PRESETS[variant],
+                 "critic_loss_half": False, "tanh_eps": 0.0, **overrides}
     cfg = make_config(variant, dtype="float64", hidden=(16, 16), **overrides)
     rng = np.random.default_rng(seed)
     agent = TEACAgent(OBS, ACT, cfg, rng)

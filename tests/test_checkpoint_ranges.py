@@ -146,7 +146,7 @@ RESUME_CASES = [  # (edit, the words of the message); the run is at step 600, 45
     (put("buffer.done", 0.5, 0), "buffer.done[0] = 0.5"),
     (put("buffer.act", 3.0, 4), "buffer.act[1, 1] = 3.0"),
     (put("env.elapsed_steps", 10**9), "env.elapsed_steps = 1000000000"),
-    (put("env.elapsed_steps", 5), "env.elapsed_steps = 5 is out of range: must be 6"),
+    (put("env.elapsed_steps", 5), "env.elapsed_steps = 5 is out of range: must be 9"),
     (rng("rng.agent", lambda s: s["state"].update(inc=s["state"]["inc"] - 1)),
      "rng.agent state.inc is even"),
     (rng("rng.action_rng", lambda s: s.update(has_uint32=7)), "rng.action_rng has_uint32 = 7"),

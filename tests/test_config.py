@@ -7,7 +7,14 @@ import json
 
 import pytest
 
-from teac_np.training.config import VARIANTS, TEACConfig, field_docs, from_dict, make_config
+from teac_np.training.config import (
+    SB3_BASE,
+    VARIANTS,
+    TEACConfig,
+    field_docs,
+    from_dict,
+    make_config,
+)
 
 
 def test_every_field_has_a_one_line_docstring():
@@ -51,16 +58,56 @@ def test_published_code_variant_sets_its_departures():
             "same-action", True, "direct")
 
 
-def test_teac_is_the_papers_equations_with_adam_on_the_duals_and_a_log_std_floor():
-    """`teac` (teac-floor) differs from `paper` (teac-paper) in the dual step (Adam on the
-    projected duals) and the log-std floor (−5) only; `paper` keeps Eq. 49's plain step and
-    the published −20."""
+def test_teac_is_the_papers_equations_with_adams_duals_a_log_std_floor_on_sb3s_base():
+    """`teac` (teac-floor-sb3) differs from `paper` (teac-paper) in the dual step (Adam on the
+    projected α, log β by Adam), the log-std floor (−5) and SB3's base (its schedule and two
+    numerical choices) only; `paper` keeps Eq. 49's plain step, the published −20, the
+    published code's schedule and the exact numerics."""
     teac, paper = make_config("teac").to_dict(), make_config("paper").to_dict()
     differ = {k for k in teac if teac[k] != paper[k]}
-    assert differ == {"variant", "dual_optimizer", "log_std_min"}
+    assert differ == {"variant", "dual_optimizer", "log_std_min", "beta_param", *SB3_BASE} - {
+        "start_steps"}  # 10,000 random actions in both
     assert (teac["dual_optimizer"], paper["dual_optimizer"]) == ("adam", "sgd")
+    assert (teac["dual_param"], teac["beta_param"], paper["beta_param"]) == (
+        "direct", "log", None)
     assert (teac["log_std_min"], paper["log_std_min"]) == (-5.0, -20.0)
+    assert (teac["update_after"], teac["update_every"]) == (10_001, 1)
+    assert (paper["update_after"], paper["update_every"]) == (1_000, 50)
+    assert (teac["critic_loss_half"], teac["tanh_eps"]) == (True, 1e-6)
+    assert (paper["critic_loss_half"], paper["tanh_eps"]) == (False, 0.0)
     assert paper["target_kl"] == "sample" and paper["tau"] == 0.005
+
+
+def test_sac_is_haarnojas_temperature_on_the_same_base_as_teac():
+    """`sac` (sac-sb3) is TEAC's default with the trust region removed (α ≡ 0) and β learned
+    as log β by Adam: the two presets differ in nothing else but the log-std floor, so a
+    comparison of the defaults is a comparison of the algorithms."""
+    teac, sac = make_config("teac").to_dict(), make_config("sac").to_dict()
+    differ = {k for k in teac if teac[k] != sac[k]}
+    assert differ == {"variant", "alpha_init", "learn_alpha", "dual_param", "beta_param",
+                      "log_std_min"}
+    assert (sac["alpha_init"], sac["learn_alpha"], sac["dual_param"]) == (0.0, False, "log")
+    assert make_config("sac").resolved_beta_param() == "log"
+    assert make_config("teac").resolved_beta_param() == "log"
+
+
+@pytest.mark.parametrize("variant", ["teac", "sac"])
+def test_a_saved_config_without_a_later_field_keeps_the_behaviour_from_before_it(variant):
+    """A config.json saved before a field existed reads that field at its dataclass default,
+    the behaviour it had, never at the preset's value: runs of the published code's schedule
+    saved before `critic_loss_half`, `tanh_eps` and `beta_param` existed stay those runs.
+
+    Bug caught: from_dict filling the missing fields from the variant's preset (it did, by
+    passing the saved fields to make_config as overrides of the preset).
+    """
+    saved = make_config(variant, update_after=1_000, update_every=50, critic_loss_half=False,
+                        tanh_eps=0.0, beta_param=None).to_dict()
+    for later in ("critic_loss_half", "tanh_eps", "beta_param"):
+        del saved[later]
+    read = from_dict(saved)
+    assert (read.critic_loss_half, read.tanh_eps, read.beta_param) == (False, 0.0, None)
+    assert (read.update_after, read.update_every) == (1_000, 50)
+    assert read.variant == variant and read.log_std_min == make_config(variant).log_std_min
 
 
 def test_explicit_values_override_the_preset():

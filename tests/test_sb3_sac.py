@@ -29,6 +29,13 @@ def test_eq40_to_49_sac_equals_sb3_after_1_and_100_updates():
             assert diff < ROUND_OFF, f"{net} differs by {diff:.2e} after {count} updates"
 
 
+def test_the_sac_preset_is_sb3s_update_with_no_option_set():
+    """`--variant sac` alone carries SB3's two numerical choices: its first update equals
+    SB3's to round-off. Bug caught: a sac preset without critic_loss_half or tanh_eps."""
+    for net, diff in sb3_sac.run(1, checkpoints=(1,))[1].items():
+        assert diff < ROUND_OFF, f"{net} differs by {diff:.2e} after 1 update"
+
+
 @pytest.mark.parametrize("ours", [{"critic_loss_half": False, "tanh_eps": 1e-6},
                                   {"critic_loss_half": True, "tanh_eps": 0.0}],
                          ids=["no-half", "exact-tanh"])

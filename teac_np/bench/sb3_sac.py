@@ -8,7 +8,8 @@ temperature are compared. What had to be matched, and why (the table of
 ``derivations/sac_baseline.md`` has it all, with the measured differences):
 
 * SB3's critic loss carries a ½ (``critic_loss_half``); SB3's tanh correction is
-  ``log(1 − a² + 1e-6)`` (``tanh_eps = 1e-6``). Both are options; the paper has neither.
+  ``log(1 − a² + 1e-6)`` (``tanh_eps = 1e-6``). Both are options, which the ``sac`` preset
+  sets; the paper has neither.
 * SB3's ``preprocess_obs`` casts observations to float32; the check keeps them float64.
 * One learning rate for actor, critics and temperature (SB3 has one); Adam's ε = 1e-8 and
   β = (0.9, 0.999) in both; polyak κ = 0.005; γ = 0.99; log-std clamp [−20, 2]; target
@@ -21,7 +22,7 @@ temperature are compared. What had to be matched, and why (the table of
   :N for s and N: for s'.
 
 ``python -m teac_np.bench.sb3_sac`` prints the largest differences after 1 and 100 updates,
-with every choice matched and with each of teac-np's own choices kept.
+with every choice matched and with each of the paper's choices kept instead.
 """
 
 from __future__ import annotations
@@ -184,11 +185,10 @@ def run(n_updates, checkpoints=(1,), seed=0, batch=32, **ours):
 
 
 SETTINGS = {
-    "every choice SB3's (critic_loss_half, tanh_eps = 1e-6)": {"critic_loss_half": True,
-                                                              "tanh_eps": 1e-6},
-    "ours: no ½ in the critic loss": {"critic_loss_half": False, "tanh_eps": 1e-6},
-    "ours: the exact tanh correction": {"critic_loss_half": True, "tanh_eps": 0.0},
-    "ours: both (the sac preset)": {},
+    "every choice SB3's (the sac preset: critic_loss_half, tanh_eps = 1e-6)": {},
+    "the paper's: no ½ in the critic loss": {"critic_loss_half": False},
+    "the paper's: the exact tanh correction": {"tanh_eps": 0.0},
+    "the paper's: both (sac-haarnoja)": {"critic_loss_half": False, "tanh_eps": 0.0},
 }
 
 

@@ -19,19 +19,34 @@ from dataclasses import dataclass
 VARIANTS = ("teac", "paper", "sac", "trust-region", "published-code")
 ETA_RULES = ("constant", "more", "gac")
 
+# The base the teac and sac presets train on, which the SAC baseline's screen and ten-seed
+# final chose on Hopper-v5 (sac-sb3 in results/README.md; derivations/sac_baseline.md):
+# Stable-Baselines3's schedule at learning_starts 10,000 (10,000 uniform random actions, then
+# one update per step from step 10,001: Table 1's one gradient step per environment step,
+# where the published code runs 50 every 50 from step 1,000) and SB3's two numerical choices
+# (the critic loss halved, 1e-6 inside the tanh correction). The dataclass's defaults stay
+# the published code's schedule and the paper's exact numerics, which paper, trust-region and
+# published-code keep.
+SB3_BASE = {"start_steps": 10_000, "update_after": 10_001, "update_every": 1,
+            "critic_loss_half": True, "tanh_eps": 1e-6}
+
 # Settings each variant implies. A variant is a preset: fields named here are set by it.
 VARIANT_PRESETS = {
-    # teac-floor: the paper's equations, with Adam on the projected duals (Eq. 47-49's
-    # gradients, a step that does not scale with one batch's KL) and the policy's log-std
-    # floored at -5, which stops the per-state collapse that still reached the critic's
-    # target under Adam (derivations/divergence.md; --log-std-min -20 gives teac-dual-adam)
-    "teac": {"dual_optimizer": "adam", "log_std_min": -5.0},
+    # teac-floor-sb3: the paper's equations, with Adam on the projected α (Eq. 47 and 49's
+    # gradient, a step that does not scale with one batch's KL), the policy's log-std floored
+    # at -5, which stops the per-state collapse that still reached the critic's target under
+    # Adam (derivations/divergence.md), and β learned as log β by Adam, SAC's temperature rule,
+    # on SB3_BASE. teac-floor is this update on the published code's schedule with β projected
+    # as α is (--beta-param direct --update-after 1000 --update-every 50
+    # --no-critic-loss-half --tanh-eps 0); --log-std-min -20 on teac-floor gives teac-dual-adam
+    "teac": {"dual_optimizer": "adam", "log_std_min": -5.0, "beta_param": "log", **SB3_BASE},
     "paper": {},  # the paper exactly as written: Eq. 41 with one sample, Eq. 49's plain step
-    # SAC with Haarnoja et al. (2018c)'s automatic temperature, the paper's SAC baseline: α ≡ 0
-    # and log β learned by Adam against the target entropy −dim A (sac-haarnoja). Eq. 48's
-    # direct projected step on β (sac-eq48) is ``--dual-param direct --dual-optimizer sgd``.
+    # sac-sb3: SAC with Haarnoja et al. (2018c)'s automatic temperature, the paper's SAC
+    # baseline (α ≡ 0, log β learned by Adam against the target entropy −dim A), on SB3_BASE.
+    # sac-haarnoja is it on the published code's schedule with the exact numerics; Eq. 48's
+    # direct projected step on β there (sac-eq48) adds --dual-param direct --dual-optimizer sgd.
     "sac": {"alpha_init": 0.0, "learn_alpha": False, "dual_param": "log",
-            "dual_optimizer": "adam"},
+            "dual_optimizer": "adam", **SB3_BASE},
     "trust-region": {"beta_init": 0.0, "learn_beta": False},
     "published-code": {
         "old_logp_source": "independent-sample",
@@ -48,7 +63,7 @@ class TEACConfig:
 
     # --- the algorithm -------------------------------------------------------------------
     variant: str = "teac"
-    """Which algorithm: teac (the paper's equations, Adam on the duals, log-std ≥ −5), paper (exactly as written), sac (α ≡ 0, log β by Adam), trust-region or published-code."""
+    """Which algorithm: teac (the paper's equations, Adam on α, log β by Adam, log-std ≥ −5, SB3's schedule), paper (exactly as written), sac (α ≡ 0, log β by Adam, SB3's schedule), trust-region or published-code."""
     gamma: float = 0.99
     """Discount γ (Table 1)."""
     tau: float = 0.005
@@ -70,9 +85,9 @@ class TEACConfig:
     dual_param: str = "direct"
     """direct: step α, β and project onto [0, ∞) (Eq. 49); log: step log α, log β (published code)."""
     beta_param: str | None = None
-    """How β alone is parameterised, direct or log; None: as dual_param (α keeps dual_param: TEAC with SAC's log β)."""
+    """How β alone is parameterised, direct or log; None: as dual_param (the teac preset: log, SAC's log β beside the projected α)."""
     dual_optimizer: str = "sgd"
-    """sgd: the plain gradient step of Eq. 49 (the paper's); adam: Adam on the duals (the teac and sac presets)."""
+    """sgd: the plain gradient step of Eq. 49 (the paper's); adam: Adam on the duals (the teac, sac and published-code presets)."""
     lr_alpha: float = 1e-4
     """Learning rate ω_α of α (Table 1)."""
     lr_beta: float = 1e-3
@@ -92,9 +107,9 @@ class TEACConfig:
     log_std_max: float = 2.0
     """Upper clamp of the policy's log-std (published code)."""
     tanh_eps: float = 0.0
-    """ε in the tanh correction Σ log(1 − tanh² u + ε) of log π; 0 is exact (the paper's), Stable-Baselines3 uses 1e-6."""
+    """ε in the tanh correction Σ log(1 − tanh² u + ε) of log π; 0 is exact (the paper's), 1e-6 is Stable-Baselines3's (the teac and sac presets)."""
     critic_loss_half: bool = False
-    """Halve Eq. 42's critic loss, as Stable-Baselines3 does; the paper's loss has no ½ (it reaches Adam's step only through ε)."""
+    """Halve Eq. 42's critic loss, as Stable-Baselines3 and the teac and sac presets do; the paper's loss has no ½ (it reaches Adam's step only through ε)."""
     # --- networks and optimisation -------------------------------------------------------
     hidden: tuple[int, ...] = (256, 256)
     """Hidden layer widths of the actor and the critics (Table 1: two layers of 256)."""
@@ -108,7 +123,7 @@ class TEACConfig:
     """Minibatch size N (Table 1)."""
     dtype: str = "float32"
     """Floating type of networks and buffer: float32 (speed) or float64 (gradient checks)."""
-    # --- the training loop (published code's schedule) -----------------------------------
+    # --- the training loop (the published code's schedule; the teac and sac presets: SB3's) ---
     env: str = "Hopper-v5"
     """Gymnasium environment id (a Box action space), also module:EnvName-v0."""
     total_steps: int = 100_000
@@ -120,9 +135,9 @@ class TEACConfig:
     start_steps: int = 10_000
     """Uniform random actions for this many first steps (published code)."""
     update_after: int = 1_000
-    """No updates before this many steps (published code: 1,000); Stable-Baselines3's learning_starts L is start_steps L with update_after L + 1 and update_every 1."""
+    """No updates before this many steps (published code: 1,000; the teac and sac presets: 10,001); Stable-Baselines3's learning_starts L is start_steps L with update_after L + 1 and update_every 1."""
     update_every: int = 50
-    """Run the updates in blocks every this many steps (published code: 50)."""
+    """Run the updates in blocks every this many steps (published code: 50; the teac and sac presets: 1)."""
     updates_per_step: float = 1.0
     """Update-to-data ratio: gradient steps per environment step (Table 1: 1)."""
     eval_every: int = 4_000
@@ -177,10 +192,17 @@ def make_config(variant="teac", **overrides):
 
 
 def from_dict(d):
-    """Rebuild a config saved by ``to_dict`` (checkpoints, config.json)."""
+    """Rebuild a config saved by ``to_dict`` (checkpoints, config.json).
+
+    A saved config holds every field it had. A field it lacks was added after it was saved,
+    and takes its dataclass default, the value that keeps the behaviour from before the field
+    existed, never a preset's: a preset that moves must not change what an old run was.
+    """
     d = dict(d)
     variant = d.pop("variant", "teac")
-    return make_config(variant, **d)
+    absent = {f.name: f.default for f in dataclasses.fields(TEACConfig)
+              if f.name not in d and f.name != "variant"}
+    return make_config(variant, **absent, **d)
 
 
 def _positive(config, *names):
