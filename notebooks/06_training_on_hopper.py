@@ -28,8 +28,9 @@
 # * load the committed Hopper results (`teac-paper` and `sac-eq48`, seeds 0-2) and compare.
 #
 # With `TEAC_NP_SMALL=1` the run is tiny (2,500 steps, 64×64 networks: a smoke test of the
-# pipeline, not of learning). Without it the run is 20,000 steps at the paper's sizes,
-# about 5 minutes on one core; interrupt the kernel to stop early: the run saves and returns.
+# pipeline, not of learning). Without it the run is 20,000 steps at the paper's sizes
+# (10,000 updates; the training cell prints how long they took); interrupt the kernel to
+# stop early: the run saves and returns.
 
 # %%
 import os
