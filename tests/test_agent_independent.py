@@ -153,7 +153,7 @@ def test_eq45_actor_gradient_masks_the_log_std_clamp_of_the_s_rows():
 
 @pytest.mark.parametrize("variant, floor", [("teac", -5.0), ("paper", -20.0), ("sac", -20.0)])
 def test_the_teac_default_floors_the_policys_log_std_at_minus_5(variant, floor):
-    """The `teac` preset (teac-floor) clamps the log-std at −5, the floor that stops the
+    """The `teac` preset (teac-floor-sb3) clamps the log-std at −5, the floor that stops the
     per-state collapse (derivations/divergence.md); the paper as written and SAC keep the
     published code's −20.
 

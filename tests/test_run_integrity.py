@@ -177,8 +177,8 @@ def _nan_after(trainer, n):
 
 def test_nan_stop_says_whether_a_checkpoint_exists(tmp_path):
     config = make_config(env="Pendulum-v1", hidden=(8, 8), total_steps=300, start_steps=100,
-                         update_after=100, batch_size=32, eval_every=200, eval_episodes=1,
-                         buffer_size=1000)
+                         update_after=100, update_every=50, batch_size=32, eval_every=200,
+                         eval_episodes=1, buffer_size=1000)
     trainer = training.Trainer(config, tmp_path / "a")
     _nan_after(trainer, 0)
     with pytest.raises(training.TrainingError, match="no checkpoint was written") as info:

@@ -164,7 +164,7 @@ class GaussianActor(Wrapper):
     The two heads are one final Linear of width 2A (mean first, then log-std); this is the
     same function, and the same PyTorch-style initialisation, as two separate heads.
     The log-std is clamped to [log_std_min, log_std_max] (default [−20, 2], as in the
-    published code; the teac preset, teac-floor, raises the floor to −5). A clamp has zero
+    published code; the teac preset, teac-floor-sb3, raises the floor to −5). A clamp has zero
     derivative where it is active, so a head output outside the range receives no
     gradient: :meth:`param_grad` multiplies by that mask.
     """

@@ -1,4 +1,5 @@
-"""The training loop: the published code's schedule around Algorithm 1, with exact resume.
+"""The training loop: the configured schedule around Algorithm 1 (the published code's, or
+Stable-Baselines3's in the teac and sac presets), with exact resume.
 
 Run directory: ``config.json`` (resolved config and package version), ``progress.csv``
 (one row per evaluation, columns in :data:`teac_np.training.progress.CSV_COLUMNS`) and
