@@ -28,6 +28,7 @@ RUN_OF = {
     "sac-sb3-schedule": "sac_screen_hopper/label=sac-sb3-schedule/seed=0",
     "sac-sb3": "sac_screen_hopper/label=sac-sb3/seed=0",
     "teac-floor-sb3": "teac_sb3_base_hopper/label=teac-floor-sb3/seed=0",
+    "sac-sb3-floor": "sac_sb3_floor_hopper/label=sac-sb3-floor/seed=0",
 }
 
 
