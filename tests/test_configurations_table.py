@@ -57,7 +57,8 @@ def behaviour(config):
 
 
 def test_every_name_with_a_committed_run_has_a_row():
-    assert set(RUN_OF) <= set(table_commands()), set(RUN_OF) - set(table_commands())
+    missing = set(RUN_OF) - set(table_commands())
+    assert not missing, missing
 
 
 @pytest.mark.parametrize("name", sorted(RUN_OF))
@@ -66,10 +67,10 @@ def test_a_names_command_line_makes_the_config_its_committed_run_recorded(name):
     `teac-np train`; and $PUB without `--tanh-eps 0`."""
     run = RESULTS / RUN_OF[name]
     recorded = from_dict(json.loads((run / "config.json").read_text())["config"])
-    flags = shlex.split(table_commands()[name])
-    args = build_parser().parse_args(["train", *flags, "--seed", str(recorded.seed),
+    command = table_commands()[name]
+    args = build_parser().parse_args(["train", *shlex.split(command), "--seed", str(recorded.seed),
                                       "--env", recorded.env])
     made, kept = behaviour(_config_from_args(args)), behaviour(recorded)
     differ = {k: (made[k], kept[k]) for k in made if made[k] != kept[k]}
     assert not differ, (
-        f"{name}: `teac-np train{table_commands()[name]}` differs from {run}: {differ}")
+        f"{name}: `teac-np train{command}` differs from {run}: {differ}")

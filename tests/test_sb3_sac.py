@@ -18,22 +18,16 @@ from teac_np.bench import sb3_sac  # noqa: E402
 from teac_np.training.config import make_config  # noqa: E402
 from teac_np.training.loop import Trainer  # noqa: E402
 
-SB3_NUMERICS = {"critic_loss_half": True, "tanh_eps": 1e-6}
 ROUND_OFF = 1e-13  # float64: measured 5.6e-16 at worst after 100 updates
 
 
 def test_eq40_to_49_sac_equals_sb3_after_1_and_100_updates():
-    diffs = sb3_sac.run(100, checkpoints=(1, 100), **SB3_NUMERICS)
+    """`--variant sac` alone, with no option set, carries SB3's two numerical choices.
+    Bug caught: a sac preset without critic_loss_half or tanh_eps."""
+    diffs = sb3_sac.run(100, checkpoints=(1, 100))
     for count, per_net in diffs.items():
         for net, diff in per_net.items():
             assert diff < ROUND_OFF, f"{net} differs by {diff:.2e} after {count} updates"
-
-
-def test_the_sac_preset_is_sb3s_update_with_no_option_set():
-    """`--variant sac` alone carries SB3's two numerical choices: its first update equals
-    SB3's to round-off. Bug caught: a sac preset without critic_loss_half or tanh_eps."""
-    for net, diff in sb3_sac.run(1, checkpoints=(1,))[1].items():
-        assert diff < ROUND_OFF, f"{net} differs by {diff:.2e} after 1 update"
 
 
 @pytest.mark.parametrize("ours", [{"critic_loss_half": False, "tanh_eps": 1e-6},
