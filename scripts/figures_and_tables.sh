@@ -108,10 +108,11 @@ if [ -n "$final_runs" ]; then
   table $R/sac_final_hopper.md teac-np summarize $final --by label --versus label=sac-sb3
 fi
 # TEAC's update on sac-sb3's base (the paper's tau = 0.005, and the tau screen's 0.01 and
-# 0.05, with 0.01's seeds 5-9 from teac_sb3_base_tau001_hopper) and sac-sb3 with TEAC's log-std floor, against sac-sb3's ten seeds; how often the
+# 0.05, with 0.01's seeds 5-9 from teac_sb3_base_tau001_hopper; the three with alpha starting
+# at 0) and sac-sb3 with TEAC's log-std floor, against sac-sb3's ten seeds; how often the
 # bound binds, and alpha
 teac_runs=$(with_runs $R/teac_sb3_base_hopper $R/teac_sb3_base_tau_hopper \
-  $R/teac_sb3_base_tau001_hopper $R/sac_sb3_floor_hopper)
+  $R/teac_sb3_base_tau001_hopper $R/teac_sb3_base_alpha0_hopper $R/sac_sb3_floor_hopper)
 if [ -n "$teac_runs" ]; then
   teac_base=$(with_runs $R/sac_screen_hopper/label=sac-sb3 $R/sac_final_hopper/label=sac-sb3 \
     $teac_runs)

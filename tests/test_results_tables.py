@@ -59,7 +59,8 @@ FLOOR_TAU = [R / "probe_log_std_floor" / f"seed={k}" for k in range(3)]
 SAC_FINAL = (R / "sac_final_hopper", R / "sac_sb3_hopper", R / "sac_half_calibration_hopper")
 SAC_SB3 = (R / "sac_screen_hopper" / "label=sac-sb3", R / "sac_final_hopper" / "label=sac-sb3")
 TEAC_SB3_BASE = (R / "teac_sb3_base_hopper", R / "teac_sb3_base_tau_hopper",
-                 R / "teac_sb3_base_tau001_hopper", R / "sac_sb3_floor_hopper")
+                 R / "teac_sb3_base_tau001_hopper", R / "teac_sb3_base_alpha0_hopper",
+                 R / "sac_sb3_floor_hopper")
 TABLES = {  # each committed table, and the call scripts/figures_and_tables.sh makes for it
     "summary.md": lambda: summarize([R / "hopper"]),
     "divergence_candidates.md": lambda: summarize([R / "divergence_candidates" / "sweep"],
