@@ -188,3 +188,25 @@ def test_eq49_beta_param_log_steps_beta_as_log_and_alpha_as_dual_param_says():
     both_log, both_direct = duals(dual_param="log"), duals(dual_param="direct")
     assert mixed[1] == both_log[1] and mixed[1] != both_direct[1]
     assert mixed[0] == both_direct[0] and mixed[0] != both_log[0]
+
+
+@pytest.mark.parametrize("learn_alpha", [False, True])
+def test_eq41_eq45_teac_at_alpha_zero_is_sac_update_for_update(learn_alpha):
+    """TEAC with α at 0 is SAC: Eq. 41's and 45's α terms vanish and nothing else differs,
+    so the teac preset with α = 0 and the sac preset with teac's log-std floor make the same
+    arrays, bit for bit, on SB3's numerics. With α learned and a bound the KL never reaches,
+    Eq. 47's gradient τ − KL > 0 pushes α below 0 and Eq. 49's projection holds it there.
+    (results/README.md's runs at τ = 0.05 from α = 0 part from sac-sb3-floor's only where a
+    batch's KL passes τ and α leaves 0.)"""
+    sb3 = {"alpha_init": 0.0, "critic_loss_half": True, "tanh_eps": 1e-6}
+    teac = make_agent("teac", learn_alpha=learn_alpha, tau=1e3, **sb3)
+    sac = make_agent("sac", log_std_min=-5.0, **sb3)
+    for k in range(20):
+        teac.update(make_batch(k), xi=noise(40 + k))
+        sac.update(make_batch(k), xi=noise(40 + k))
+    assert teac.alpha == 0.0 and teac.beta == sac.beta
+    for name in ("critic", "critic_target", "actor", "old_actor"):
+        ours, theirs = getattr(teac, name).flat, getattr(sac, name).flat
+        worst = int(np.argmax(np.abs(ours - theirs)))
+        assert np.array_equal(ours, theirs), (
+            f"{name}: element {worst} differs by {abs(ours[worst] - theirs[worst]):.3e}")
