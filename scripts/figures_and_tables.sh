@@ -111,10 +111,8 @@ fi
 # 0.05, with 0.01's seeds 5-9 from teac_sb3_base_tau001_hopper; the three with alpha starting
 # at 0) and sac-sb3 with TEAC's log-std floor, against sac-sb3's ten seeds; how often the
 # bound binds, and alpha
-# (seeds 0-9, and seeds 10-19 of sac-sb3, teac-floor-sb3 and tau = 0.01 pooled in)
 teac_runs=$(with_runs $R/teac_sb3_base_hopper $R/teac_sb3_base_tau_hopper \
-  $R/teac_sb3_base_tau001_hopper $R/teac_sb3_base_alpha0_hopper $R/sac_sb3_floor_hopper \
-  $R/teac_sac_hopper_seeds10_19)
+  $R/teac_sb3_base_tau001_hopper $R/teac_sb3_base_alpha0_hopper $R/sac_sb3_floor_hopper)
 if [ -n "$teac_runs" ]; then
   teac_base=$(with_runs $R/sac_screen_hopper/label=sac-sb3 $R/sac_final_hopper/label=sac-sb3 \
     $teac_runs)
@@ -123,10 +121,18 @@ if [ -n "$teac_runs" ]; then
     --versus label=sac-sb3
   table $R/teac_sb3_base_binds.md teac-np binds $teac_base --by label
 fi
-# the same three over seeds 10-19 alone, on which no configuration was chosen
+# sac-sb3, teac-floor-sb3 and its tau = 0.01 over seeds 10-19 alone, on which no
+# configuration was chosen, and over seeds 0-19 pooled (the question of the README)
 fresh=$(with_runs $R/teac_sac_hopper_seeds10_19)
 if [ -n "$fresh" ]; then
   table $R/teac_sac_hopper_seeds10_19.md teac-np summarize $fresh --by label \
+    --versus label=sac-sb3
+  pooled=$(with_runs $R/sac_screen_hopper/label=sac-sb3 $R/sac_final_hopper/label=sac-sb3 \
+    $R/teac_sb3_base_hopper/label=teac-floor-sb3 \
+    $R/teac_sb3_base_tau_hopper/label=teac-floor-sb3-tau0.01 $R/teac_sb3_base_tau001_hopper \
+    $fresh)
+  teac-np plot $pooled --by label --out $R/teac_sac_hopper_seeds0_19.png
+  table $R/teac_sac_hopper_seeds0_19.md teac-np summarize $pooled --by label \
     --versus label=sac-sb3
 fi
 # the first runs' and the divergence study's tables, printed again by the same summarize as

@@ -60,7 +60,11 @@ SAC_FINAL = (R / "sac_final_hopper", R / "sac_sb3_hopper", R / "sac_half_calibra
 SAC_SB3 = (R / "sac_screen_hopper" / "label=sac-sb3", R / "sac_final_hopper" / "label=sac-sb3")
 TEAC_SB3_BASE = (R / "teac_sb3_base_hopper", R / "teac_sb3_base_tau_hopper",
                  R / "teac_sb3_base_tau001_hopper", R / "teac_sb3_base_alpha0_hopper",
-                 R / "sac_sb3_floor_hopper", R / "teac_sac_hopper_seeds10_19")
+                 R / "sac_sb3_floor_hopper")
+FRESH = R / "teac_sac_hopper_seeds10_19"
+POOLED = (*SAC_SB3, R / "teac_sb3_base_hopper" / "label=teac-floor-sb3",
+          R / "teac_sb3_base_tau_hopper" / "label=teac-floor-sb3-tau0.01",
+          R / "teac_sb3_base_tau001_hopper", FRESH)
 TABLES = {  # each committed table, and the call scripts/figures_and_tables.sh makes for it
     "summary.md": lambda: summarize([R / "hopper"]),
     "divergence_candidates.md": lambda: summarize([R / "divergence_candidates" / "sweep"],
@@ -98,8 +102,9 @@ TABLES = {  # each committed table, and the call scripts/figures_and_tables.sh m
     "teac_sb3_base_hopper.md": lambda: summarize(_held(*SAC_SB3, *TEAC_SB3_BASE), ["label"],
                                                  "label=sac-sb3"),
     "teac_sb3_base_binds.md": lambda: binds(_held(*SAC_SB3, *TEAC_SB3_BASE), ["label"]),
-    "teac_sac_hopper_seeds10_19.md": lambda: summarize([R / "teac_sac_hopper_seeds10_19"],
-                                                       ["label"], "label=sac-sb3"),
+    "teac_sac_hopper_seeds10_19.md": lambda: summarize([FRESH], ["label"], "label=sac-sb3"),
+    "teac_sac_hopper_seeds0_19.md": lambda: summarize(_held(*POOLED), ["label"],
+                                                      "label=sac-sb3"),
 }
 
 
