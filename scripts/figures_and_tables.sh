@@ -113,9 +113,9 @@ fi
 # bound binds, and alpha
 teac_runs=$(with_runs $R/teac_sb3_base_hopper $R/teac_sb3_base_tau_hopper \
   $R/teac_sb3_base_tau001_hopper $R/teac_sb3_base_alpha0_hopper $R/sac_sb3_floor_hopper)
+sac_sb3=$(with_runs $R/sac_screen_hopper/label=sac-sb3 $R/sac_final_hopper/label=sac-sb3)
 if [ -n "$teac_runs" ]; then
-  teac_base=$(with_runs $R/sac_screen_hopper/label=sac-sb3 $R/sac_final_hopper/label=sac-sb3 \
-    $teac_runs)
+  teac_base="$sac_sb3 $teac_runs"
   teac-np plot $teac_base --by label --out $R/teac_sb3_base_hopper.png
   table $R/teac_sb3_base_hopper.md teac-np summarize $teac_base --by label \
     --versus label=sac-sb3
@@ -127,10 +127,8 @@ fresh=$(with_runs $R/teac_sac_hopper_seeds10_19)
 if [ -n "$fresh" ]; then
   table $R/teac_sac_hopper_seeds10_19.md teac-np summarize $fresh --by label \
     --versus label=sac-sb3
-  pooled=$(with_runs $R/sac_screen_hopper/label=sac-sb3 $R/sac_final_hopper/label=sac-sb3 \
-    $R/teac_sb3_base_hopper/label=teac-floor-sb3 \
-    $R/teac_sb3_base_tau_hopper/label=teac-floor-sb3-tau0.01 $R/teac_sb3_base_tau001_hopper \
-    $fresh)
+  pooled="$sac_sb3 $(with_runs $R/teac_sb3_base_hopper/label=teac-floor-sb3 \
+    $R/teac_sb3_base_tau_hopper/label=teac-floor-sb3-tau0.01 $R/teac_sb3_base_tau001_hopper) $fresh"
   teac-np plot $pooled --by label --out $R/teac_sac_hopper_seeds0_19.png
   table $R/teac_sac_hopper_seeds0_19.md teac-np summarize $pooled --by label \
     --versus label=sac-sb3
