@@ -30,9 +30,9 @@ figure1=$(with_runs $R/figure1_hopper $R/probe_log_std_floor $R/figure1_walker_c
   $R/figure1_walker_cheetah_floor)
 floor=$(with_runs $R/probe_log_std_floor)
 
-# PPO is a row of Figure 1's Hopper-v5 table (its 1M-step runs, evaluated every 10k: 80k, 90k
-# and 100k in the window), not a line of the figure, whose steps end at 100k
-ppo_row=$(with_runs $R/ppo_hopper)
+# PPO is a row of Figure 1's Hopper-v5 table (its 1M-step runs of seeds 0-9, evaluated every
+# 10k: 80k, 90k and 100k in the window), not a line of the figure, whose steps end at 100k
+ppo_row=$(with_runs $R/ppo_hopper $R/ppo_hopper_seeds5_9)
 if [ -n "$figure1" ]; then
   teac-np plot $figure1 --by variant log_std_min --out $R/figure1.png
   table $R/figure1.md teac-np summarize $figure1 $ppo_row --by variant log_std_min \
@@ -87,10 +87,13 @@ if [ -n "$screen" ]; then
   teac-np plot $screen --by label --out $R/sac_screen_hopper.png
   table $R/sac_screen_hopper.md teac-np summarize $screen --by label --versus label=sac-eq48
 fi
-# PPO on Hopper-v5, 1M steps: ours against SB3's (when its runs are in) over 900k-1M
-ppo=$(with_runs $R/ppo_hopper $R/ppo_hopper_sb3)
+# PPO on Hopper-v5, 1M steps: ours and SB3's over seeds 0-9 each, and ours with SB3's three
+# choices (ppo-sb3, seeds 0-4), against SB3's (when its runs are in) over 900k-1M
+ppo=$(with_runs $R/ppo_hopper $R/ppo_hopper_seeds5_9 $R/ppo_hopper_sb3 $R/ppo_hopper_sb3_seeds5_9 \
+  $R/ppo_hopper_sb3_choices)
 if [ -n "$ppo" ]; then
-  versus=$([ -n "$(with_runs $R/ppo_hopper_sb3)" ] && echo "--versus variant=sb3-ppo" || true)
+  sb3_ppo=$(with_runs $R/ppo_hopper_sb3 $R/ppo_hopper_sb3_seeds5_9)
+  versus=$([ -n "$sb3_ppo" ] && echo "--versus variant=sb3-ppo" || true)
   teac-np plot $ppo --by variant --out $R/ppo_hopper.png
   table $R/ppo_hopper.md teac-np summarize $ppo --by variant $versus \
     --window 900000 1000000 --marks 100000 1000000
@@ -122,16 +125,19 @@ if [ -n "$teac_runs" ]; then
   table $R/teac_sb3_base_binds.md teac-np binds $teac_base --by label
 fi
 # sac-sb3, teac-floor-sb3 and its tau = 0.01 over seeds 10-19 alone, on which no
-# configuration was chosen, and over seeds 0-19 pooled (the question of the README)
+# configuration was chosen, and over seeds 0-19 pooled (the question of the README), with the
+# paper's tuned tau = 0.1 for Hopper over seeds 0-19 beside them; how often each bound binds
 fresh=$(with_runs $R/teac_sac_hopper_seeds10_19)
 if [ -n "$fresh" ]; then
   table $R/teac_sac_hopper_seeds10_19.md teac-np summarize $fresh --by label \
     --versus label=sac-sb3
   pooled="$sac_sb3 $(with_runs $R/teac_sb3_base_hopper/label=teac-floor-sb3 \
-    $R/teac_sb3_base_tau_hopper/label=teac-floor-sb3-tau0.01 $R/teac_sb3_base_tau001_hopper) $fresh"
+    $R/teac_sb3_base_tau_hopper/label=teac-floor-sb3-tau0.01 $R/teac_sb3_base_tau001_hopper) $fresh \
+    $(with_runs $R/teac_sb3_base_tau01_hopper)"
   teac-np plot $pooled --by label --out $R/teac_sac_hopper_seeds0_19.png
   table $R/teac_sac_hopper_seeds0_19.md teac-np summarize $pooled --by label \
     --versus label=sac-sb3
+  table $R/teac_sac_hopper_seeds0_19_binds.md teac-np binds $pooled --by label
 fi
 # the first runs' and the divergence study's tables, printed again by the same summarize as
 # the others, so that every table has the same columns

@@ -49,7 +49,7 @@ def _held(*paths):
 
 FIGURE1 = (R / "figure1_hopper", R / "probe_log_std_floor", R / "figure1_walker_cheetah",
            R / "figure1_walker_cheetah_floor")
-FIGURE1_TABLE = (*FIGURE1, R / "ppo_hopper")  # PPO is a row of the table, not a line
+FIGURE1_TABLE = (*FIGURE1, R / "ppo_hopper", R / "ppo_hopper_seeds5_9")  # PPO is a row of the table, not a line
 FIGURE1_BY = ["variant", "log_std_min"]
 FLOOR = [R / "figure1_hopper" / "variant=teac", R / "probe_log_std_floor"]
 FIGURE4 = [R / "figure1_walker_cheetah" / "env=HalfCheetah-v5" / "variant=sac",
@@ -64,7 +64,10 @@ TEAC_SB3_BASE = (R / "teac_sb3_base_hopper", R / "teac_sb3_base_tau_hopper",
 FRESH = R / "teac_sac_hopper_seeds10_19"
 POOLED = (*SAC_SB3, R / "teac_sb3_base_hopper" / "label=teac-floor-sb3",
           R / "teac_sb3_base_tau_hopper" / "label=teac-floor-sb3-tau0.01",
-          R / "teac_sb3_base_tau001_hopper", FRESH)
+          R / "teac_sb3_base_tau001_hopper", FRESH, R / "teac_sb3_base_tau01_hopper")
+PPO = (R / "ppo_hopper", R / "ppo_hopper_seeds5_9", R / "ppo_hopper_sb3",
+       R / "ppo_hopper_sb3_seeds5_9", R / "ppo_hopper_sb3_choices")
+SB3_PPO = (R / "ppo_hopper_sb3", R / "ppo_hopper_sb3_seeds5_9")
 TABLES = {  # each committed table, and the call scripts/figures_and_tables.sh makes for it
     "summary.md": lambda: summarize([R / "hopper"]),
     "divergence_candidates.md": lambda: summarize([R / "divergence_candidates" / "sweep"],
@@ -90,8 +93,7 @@ TABLES = {  # each committed table, and the call scripts/figures_and_tables.sh m
         _held(R / "sac_screen_hopper", R / "sac_screen_hopper_numerics"), ["label"],
         "label=sac-eq48"),
     "ppo_hopper.md": lambda: summarize(
-        _held(R / "ppo_hopper", R / "ppo_hopper_sb3"), ["variant"],
-        "variant=sb3-ppo" if _held(R / "ppo_hopper_sb3") else None,
+        _held(*PPO), ["variant"], "variant=sb3-ppo" if _held(*SB3_PPO) else None,
         window=[900_000, 1_000_000], marks=[100_000, 1_000_000]),
     "sac_final_hopper.md": lambda: summarize(
         _held(R / "sac_screen_hopper" / "label=sac-sb3",
@@ -105,6 +107,7 @@ TABLES = {  # each committed table, and the call scripts/figures_and_tables.sh m
     "teac_sac_hopper_seeds10_19.md": lambda: summarize([FRESH], ["label"], "label=sac-sb3"),
     "teac_sac_hopper_seeds0_19.md": lambda: summarize(_held(*POOLED), ["label"],
                                                       "label=sac-sb3"),
+    "teac_sac_hopper_seeds0_19_binds.md": lambda: binds(_held(*POOLED), ["label"]),
 }
 
 
