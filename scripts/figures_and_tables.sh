@@ -98,12 +98,20 @@ if [ -n "$ppo" ]; then
   table $R/ppo_hopper.md teac-np summarize $ppo --by variant $versus \
     --window 900000 1000000 --marks 100000 1000000
 fi
+# our PPO in float32 against float64 on seeds 0-4: is precision what separates it from SB3's?
+float32=$(with_runs $R/ppo_hopper_float32)
+if [ -n "$float32" ]; then
+  table $R/ppo_hopper_float32.md teac-np summarize $R/ppo_hopper $float32 --by dtype \
+    --versus dtype=float64 --window 900000 1000000 --marks 100000 1000000
+fi
 # the SAC final: sac-sb3 against sac-sb3-schedule over ten seeds (the screen's seeds 0-4 and
 # sac_final_hopper's 5-9, pooled: the two commits' updates are equal bit for bit), and
 # Stable-Baselines3's own SAC (sb3-sac) over seeds 0-9; and the critic loss's 1/2 alone over
 # ten seeds (the numerics split's 0-4 and the calibration's 5-9), a change Adam undoes but for
-# its epsilon: the noise floor of a ten-seed comparison
-final_runs=$(with_runs $R/sac_final_hopper $R/sac_sb3_hopper $R/sac_half_calibration_hopper)
+# its epsilon: the noise floor of a ten-seed comparison; and SAC at Tianshou's settings
+# (sac-tianshou, seeds 0-4), the anchor's own
+final_runs=$(with_runs $R/sac_final_hopper $R/sac_sb3_hopper $R/sac_half_calibration_hopper \
+  $R/sac_tianshou_hopper)
 if [ -n "$final_runs" ]; then
   final=$(with_runs $R/sac_screen_hopper/label=sac-sb3 $R/sac_screen_hopper/label=sac-sb3-schedule \
     $R/sac_screen_hopper_numerics/label=sac-sb3-schedule-half $final_runs)

@@ -56,7 +56,8 @@ FIGURE4 = [R / "figure1_walker_cheetah" / "env=HalfCheetah-v5" / "variant=sac",
            R / "figure1_walker_cheetah_floor" / "env=HalfCheetah-v5", R / "figure4_halfcheetah_tau"]
 FIGURE4_BY = ["variant", "tau"]
 FLOOR_TAU = [R / "probe_log_std_floor" / f"seed={k}" for k in range(3)]
-SAC_FINAL = (R / "sac_final_hopper", R / "sac_sb3_hopper", R / "sac_half_calibration_hopper")
+SAC_FINAL = (R / "sac_final_hopper", R / "sac_sb3_hopper", R / "sac_half_calibration_hopper",
+             R / "sac_tianshou_hopper")
 SAC_SB3 = (R / "sac_screen_hopper" / "label=sac-sb3", R / "sac_final_hopper" / "label=sac-sb3")
 TEAC_SB3_BASE = (R / "teac_sb3_base_hopper", R / "teac_sb3_base_tau_hopper",
                  R / "teac_sb3_base_tau001_hopper", R / "teac_sb3_base_alpha0_hopper",
@@ -94,6 +95,9 @@ TABLES = {  # each committed table, and the call scripts/figures_and_tables.sh m
         "label=sac-eq48"),
     "ppo_hopper.md": lambda: summarize(
         _held(*PPO), ["variant"], "variant=sb3-ppo" if _held(*SB3_PPO) else None,
+        window=[900_000, 1_000_000], marks=[100_000, 1_000_000]),
+    "ppo_hopper_float32.md": lambda: summarize(
+        [R / "ppo_hopper", R / "ppo_hopper_float32"], ["dtype"], "dtype=float64",
         window=[900_000, 1_000_000], marks=[100_000, 1_000_000]),
     "sac_final_hopper.md": lambda: summarize(
         _held(R / "sac_screen_hopper" / "label=sac-sb3",
