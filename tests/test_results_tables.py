@@ -49,7 +49,8 @@ def _held(*paths):
 
 FIGURE1 = (R / "figure1_hopper", R / "probe_log_std_floor", R / "figure1_walker_cheetah",
            R / "figure1_walker_cheetah_floor")
-FIGURE1_TABLE = (*FIGURE1, R / "ppo_hopper", R / "ppo_hopper_seeds5_9")  # PPO is a row of the table, not a line
+# PPO is a row of the table, not a line
+FIGURE1_TABLE = (*FIGURE1, R / "ppo_hopper", R / "ppo_hopper_seeds5_9")
 FIGURE1_BY = ["variant", "log_std_min"]
 FLOOR = [R / "figure1_hopper" / "variant=teac", R / "probe_log_std_floor"]
 FIGURE4 = [R / "figure1_walker_cheetah" / "env=HalfCheetah-v5" / "variant=sac",
