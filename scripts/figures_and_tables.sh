@@ -89,10 +89,9 @@ if [ -n "$screen" ]; then
 fi
 # PPO on Hopper-v5, 1M steps: ours and SB3's over seeds 0-9 each, and ours with SB3's three
 # choices (ppo-sb3, seeds 0-4), against SB3's (when its runs are in) over 900k-1M
-ppo=$(with_runs $R/ppo_hopper $R/ppo_hopper_seeds5_9 $R/ppo_hopper_sb3 $R/ppo_hopper_sb3_seeds5_9 \
-  $R/ppo_hopper_sb3_choices)
+sb3_ppo=$(with_runs $R/ppo_hopper_sb3 $R/ppo_hopper_sb3_seeds5_9)
+ppo=$(echo $ppo_row $sb3_ppo $(with_runs $R/ppo_hopper_sb3_choices))
 if [ -n "$ppo" ]; then
-  sb3_ppo=$(with_runs $R/ppo_hopper_sb3 $R/ppo_hopper_sb3_seeds5_9)
   versus=$([ -n "$sb3_ppo" ] && echo "--versus variant=sb3-ppo" || true)
   teac-np plot $ppo --by variant --out $R/ppo_hopper.png
   table $R/ppo_hopper.md teac-np summarize $ppo --by variant $versus \

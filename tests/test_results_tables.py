@@ -49,8 +49,10 @@ def _held(*paths):
 
 FIGURE1 = (R / "figure1_hopper", R / "probe_log_std_floor", R / "figure1_walker_cheetah",
            R / "figure1_walker_cheetah_floor")
-# PPO is a row of the table, not a line
-FIGURE1_TABLE = (*FIGURE1, R / "ppo_hopper", R / "ppo_hopper_seeds5_9")
+OUR_PPO = (R / "ppo_hopper", R / "ppo_hopper_seeds5_9")
+SB3_PPO = (R / "ppo_hopper_sb3", R / "ppo_hopper_sb3_seeds5_9")
+PPO = (*OUR_PPO, *SB3_PPO, R / "ppo_hopper_sb3_choices")
+FIGURE1_TABLE = (*FIGURE1, *OUR_PPO)  # PPO is a row of the table, not a line
 FIGURE1_BY = ["variant", "log_std_min"]
 FLOOR = [R / "figure1_hopper" / "variant=teac", R / "probe_log_std_floor"]
 FIGURE4 = [R / "figure1_walker_cheetah" / "env=HalfCheetah-v5" / "variant=sac",
@@ -67,9 +69,6 @@ FRESH = R / "teac_sac_hopper_seeds10_19"
 POOLED = (*SAC_SB3, R / "teac_sb3_base_hopper" / "label=teac-floor-sb3",
           R / "teac_sb3_base_tau_hopper" / "label=teac-floor-sb3-tau0.01",
           R / "teac_sb3_base_tau001_hopper", FRESH, R / "teac_sb3_base_tau01_hopper")
-PPO = (R / "ppo_hopper", R / "ppo_hopper_seeds5_9", R / "ppo_hopper_sb3",
-       R / "ppo_hopper_sb3_seeds5_9", R / "ppo_hopper_sb3_choices")
-SB3_PPO = (R / "ppo_hopper_sb3", R / "ppo_hopper_sb3_seeds5_9")
 TABLES = {  # each committed table, and the call scripts/figures_and_tables.sh makes for it
     "summary.md": lambda: summarize([R / "hopper"]),
     "divergence_candidates.md": lambda: summarize([R / "divergence_candidates" / "sweep"],
