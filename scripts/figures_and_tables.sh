@@ -23,6 +23,18 @@ with_runs() {  # the arguments that hold at least one run (a progress.csv in or 
   return 0
 }
 
+# the stable names of the configurations whose groups are read off config fields
+# (results/README.md, "The configurations")
+figure1_names=(--name "variant=teac, log_std_min=-5.0" teac-floor
+  --name "variant=teac, log_std_min=-20.0" teac-dual-adam
+  --name "variant=paper, log_std_min=-20.0" teac-paper
+  --name "variant=published-code, log_std_min=-20.0" published-code
+  --name "variant=sac, log_std_min=-20.0" sac-eq48)
+floor_names=(--name log_std_min=-20.0 teac-dual-adam --name log_std_min=-5.0 teac-floor)
+figure4_names=(--name "variant=sac, tau=0.005" sac-eq48 --name "variant=teac, tau=0.005" teac-floor
+  --name "variant=teac, tau=0.5" teac-floor-tau0.5)
+first_names=(--name teac teac-paper --name sac sac-eq48)
+
 default_tau=$(with_runs $R/figure1_hopper/variant=teac/seed=0 $R/figure1_hopper/variant=teac/seed=1 \
   $R/figure1_hopper/variant=teac/seed=2)
 constant=$(with_runs $R/figure2_tau/tau=0.1)
@@ -34,16 +46,16 @@ floor=$(with_runs $R/probe_log_std_floor)
 # 10k: 80k, 90k and 100k in the window), not a line of the figure, whose steps end at 100k
 ppo_row=$(with_runs $R/ppo_hopper $R/ppo_hopper_seeds5_9)
 if [ -n "$figure1" ]; then
-  teac-np plot $figure1 --by variant log_std_min --out $R/figure1.png
+  teac-np plot $figure1 --by variant log_std_min "${figure1_names[@]}" --out $R/figure1.png
   table $R/figure1.md teac-np summarize $figure1 $ppo_row --by variant log_std_min \
-    --versus "variant=sac, log_std_min=-20.0"
-  table $R/figure1_binds.md teac-np binds $figure1 --by variant log_std_min
+    "${figure1_names[@]}" ${ppo_row:+--name variant=ppo ppo} --versus sac-eq48
+  table $R/figure1_binds.md teac-np binds $figure1 --by variant log_std_min "${figure1_names[@]}"
 fi
 if [ -n "$floor" ]; then  # the choice of the floor: teac-dual-adam against teac-floor
   table $R/default_floor.md teac-np summarize $R/figure1_hopper/variant=teac $floor \
-    --by log_std_min --versus log_std_min=-20.0
+    --by log_std_min "${floor_names[@]}" --versus teac-dual-adam
   table $R/default_floor_binds.md teac-np binds $R/figure1_hopper/variant=teac $floor \
-    --by log_std_min
+    --by log_std_min "${floor_names[@]}"
 fi
 figure2() {  # figure2 SWEEP BINDS_NAME TAU_0.005_RUNS...: Figure 2 from SWEEP (results/SWEEP)
   local sweep=$1 binds_name=$2
@@ -76,10 +88,12 @@ figure3 figure3_eta_floor $(with_runs $R/figure2_tau_floor/tau=0.1)
 tuned=$(with_runs $R/figure4_halfcheetah_tau)
 if [ -n "$tuned" ]; then
   cheetah="$R/figure1_walker_cheetah/env=HalfCheetah-v5/variant=sac $R/figure1_walker_cheetah_floor/env=HalfCheetah-v5"
-  teac-np plot $cheetah $tuned --by variant tau --out $R/figure4_halfcheetah_tau.png
+  teac-np plot $cheetah $tuned --by variant tau "${figure4_names[@]}" \
+    --out $R/figure4_halfcheetah_tau.png
   table $R/figure4_halfcheetah_tau.md teac-np summarize $cheetah $tuned --by variant tau \
-    --versus "variant=sac, tau=0.005"
-  table $R/figure4_halfcheetah_binds.md teac-np binds $cheetah $tuned --by variant tau
+    "${figure4_names[@]}" --versus sac-eq48
+  table $R/figure4_halfcheetah_binds.md teac-np binds $cheetah $tuned --by variant tau \
+    "${figure4_names[@]}"
 fi
 # which SAC is the baseline: the screen (and its numerics split), each against sac-eq48
 screen=$(with_runs $R/sac_screen_hopper $R/sac_screen_hopper_numerics)
@@ -148,6 +162,6 @@ if [ -n "$fresh" ]; then
 fi
 # the first runs' and the divergence study's tables, printed again by the same summarize as
 # the others, so that every table has the same columns
-table $R/summary.md teac-np summarize $R/hopper
+table $R/summary.md teac-np summarize $R/hopper "${first_names[@]}"
 table $R/divergence_candidates.md teac-np summarize $R/divergence_candidates/sweep --by label
 python scripts/refresh_tables.py

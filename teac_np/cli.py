@@ -86,6 +86,24 @@ def _add_config_flags(parser, algo="teac"):
             parser.add_argument(*names, dest=f.name, type=kind, default=None, help=help_text)
 
 
+def add_name_argument(parser):
+    """``--name GROUP NAME``, repeatable: label a group by its configuration's stable name."""
+    parser.add_argument("--name", nargs=2, action="append", metavar=("GROUP", "NAME"),
+                        default=None, help="label the group GROUP (e.g. 'variant=teac, "
+                        "log_std_min=-20.0') by NAME, its configuration's stable name "
+                        "(e.g. teac-dual-adam); repeatable")
+
+
+def group_names(pairs):
+    """The ``{group: name}`` map of the ``--name`` flags; a group named twice is an error."""
+    names = {}
+    for group, name in pairs or ():
+        if group in names:
+            raise ValueError(f"--name {group!r}: named twice ({names[group]!r} and {name!r})")
+        names[group] = name
+    return names or None
+
+
 def build_parser(argv=None):
     """The parser; ``argv`` (the command line to parse) only decides which algorithm's
     config flags ``train`` takes (``--algo ppo``: PPO's)."""
@@ -130,6 +148,7 @@ def build_parser(argv=None):
     plot.add_argument("--out", required=True, metavar="FIG.png")
     plot.add_argument("--by", nargs="+", metavar="FIELD", default=None,
                       help="group runs by these swept values or config fields (e.g. tau)")
+    add_name_argument(plot)
     plot.add_argument("--diagnostics-out", metavar="DIAG.png",
                       help="diagnostics figure (default: FIG_diagnostics.png)")
 
@@ -151,10 +170,11 @@ def build_parser(argv=None):
     summ.add_argument("runs", nargs="+", metavar="DIR", help="run directories or sweeps")
     summ.add_argument("--by", nargs="+", metavar="FIELD", default=None,
                       help="group runs by these swept values or config fields")
+    add_name_argument(summ)
     summ.add_argument("--versus", metavar="GROUP", default=None,
                       help="compare every group's mean score (over the --window) with this "
                       "group's (Welch's 95%% t interval of the difference, P(better)), e.g. "
-                      "'variant=sac'")
+                      "'variant=sac', or its --name")
     summ.add_argument("--window", nargs=2, metavar=("START", "END"), default=None,
                       help="score each run by the mean of its evaluations from START to END "
                       "steps, e.g. 900000 1e6 (default: 80000 100000)")
@@ -166,6 +186,7 @@ def build_parser(argv=None):
     binds.add_argument("runs", nargs="+", metavar="DIR", help="run directories or sweeps")
     binds.add_argument("--by", nargs="+", metavar="FIELD", default=None,
                        help="group runs by these swept values or config fields (e.g. tau)")
+    add_name_argument(binds)
     binds.add_argument("--plot", metavar="FIG.png", help="also draw the figure")
 
     sub.add_parser("gradcheck", help="print the gradient-check report")
@@ -256,7 +277,8 @@ def cmd_plot(args):
     from teac_np.analysis.plotting import plot_runs
     from teac_np.analysis.runs import find_runs
 
-    curve, diag = plot_runs(find_runs(args.runs), args.out, args.diagnostics_out, args.by)
+    curve, diag = plot_runs(find_runs(args.runs), args.out, args.diagnostics_out, args.by,
+                            group_names(args.name))
     print(f"wrote {curve} and {diag}")
     return 0
 
@@ -288,16 +310,18 @@ def cmd_sweep(args):
 def cmd_summarize(args):
     from teac_np.analysis.summarize import summarize
 
-    print(summarize(args.runs, args.by, args.versus, args.window, args.marks))
+    print(summarize(args.runs, args.by, args.versus, args.window, args.marks,
+                    group_names(args.name)))
     return 0
 
 
 def cmd_binds(args):
     from teac_np.analysis.binds import binds, plot_binds
 
-    table = binds(args.runs, args.by)  # every input is read and checked before the figure
+    names = group_names(args.name)
+    table = binds(args.runs, args.by, names)  # every input is read and checked first
     if args.plot:
-        plot_binds(args.runs, args.plot, args.by)
+        plot_binds(args.runs, args.plot, args.by, names)
     print(table)
     return 0
 

@@ -54,6 +54,15 @@ SB3_PPO = (R / "ppo_hopper_sb3", R / "ppo_hopper_sb3_seeds5_9")
 PPO = (*OUR_PPO, *SB3_PPO, R / "ppo_hopper_sb3_choices")
 FIGURE1_TABLE = (*FIGURE1, *OUR_PPO)  # PPO is a row of the table, not a line
 FIGURE1_BY = ["variant", "log_std_min"]
+FIGURE1_NAMES = {"variant=teac, log_std_min=-5.0": "teac-floor",  # "The configurations"
+                 "variant=teac, log_std_min=-20.0": "teac-dual-adam",
+                 "variant=paper, log_std_min=-20.0": "teac-paper",
+                 "variant=published-code, log_std_min=-20.0": "published-code",
+                 "variant=sac, log_std_min=-20.0": "sac-eq48"}
+FLOOR_NAMES = {"log_std_min=-20.0": "teac-dual-adam", "log_std_min=-5.0": "teac-floor"}
+FIGURE4_NAMES = {"variant=sac, tau=0.005": "sac-eq48", "variant=teac, tau=0.005": "teac-floor",
+                 "variant=teac, tau=0.5": "teac-floor-tau0.5"}
+FIRST_NAMES = {"teac": "teac-paper", "sac": "sac-eq48"}
 FLOOR = [R / "figure1_hopper" / "variant=teac", R / "probe_log_std_floor"]
 FIGURE4 = [R / "figure1_walker_cheetah" / "env=HalfCheetah-v5" / "variant=sac",
            R / "figure1_walker_cheetah_floor" / "env=HalfCheetah-v5", R / "figure4_halfcheetah_tau"]
@@ -70,14 +79,15 @@ POOLED = (*SAC_SB3, R / "teac_sb3_base_hopper" / "label=teac-floor-sb3",
           R / "teac_sb3_base_tau_hopper" / "label=teac-floor-sb3-tau0.01",
           R / "teac_sb3_base_tau001_hopper", FRESH, R / "teac_sb3_base_tau01_hopper")
 TABLES = {  # each committed table, and the call scripts/figures_and_tables.sh makes for it
-    "summary.md": lambda: summarize([R / "hopper"]),
+    "summary.md": lambda: summarize([R / "hopper"], names=FIRST_NAMES),
     "divergence_candidates.md": lambda: summarize([R / "divergence_candidates" / "sweep"],
                                                   ["label"]),
-    "figure1.md": lambda: summarize(_held(*FIGURE1_TABLE), FIGURE1_BY,
-                                    "variant=sac, log_std_min=-20.0"),
-    "figure1_binds.md": lambda: binds(_held(*FIGURE1), FIGURE1_BY),
-    "default_floor.md": lambda: summarize(FLOOR, ["log_std_min"], "log_std_min=-20.0"),
-    "default_floor_binds.md": lambda: binds(FLOOR, ["log_std_min"]),
+    "figure1.md": lambda: summarize(_held(*FIGURE1_TABLE), FIGURE1_BY, "sac-eq48",
+                                    names={**FIGURE1_NAMES, "variant=ppo": "ppo"}),
+    "figure1_binds.md": lambda: binds(_held(*FIGURE1), FIGURE1_BY, FIGURE1_NAMES),
+    "default_floor.md": lambda: summarize(FLOOR, ["log_std_min"], "teac-dual-adam",
+                                          names=FLOOR_NAMES),
+    "default_floor_binds.md": lambda: binds(FLOOR, ["log_std_min"], FLOOR_NAMES),
     "figure2_tau.md": lambda: summarize([R / "figure2_tau", *DEFAULT_TAU], ["tau"], "tau=0.005"),
     "figure2_binds.md": lambda: binds([R / "figure2_tau", *DEFAULT_TAU], ["tau"]),
     "figure3_eta.md": lambda: summarize([R / "figure3_eta", R / "figure2_tau" / "tau=0.1"],
@@ -88,8 +98,9 @@ TABLES = {  # each committed table, and the call scripts/figures_and_tables.sh m
     "figure3_eta_floor.md": lambda: summarize(
         [R / "figure3_eta_floor", *_held(R / "figure2_tau_floor" / "tau=0.1")], ["eta_rule"],
         "eta_rule=constant" if _held(R / "figure2_tau_floor" / "tau=0.1") else None),
-    "figure4_halfcheetah_tau.md": lambda: summarize(FIGURE4, FIGURE4_BY, "variant=sac, tau=0.005"),
-    "figure4_halfcheetah_binds.md": lambda: binds(FIGURE4, FIGURE4_BY),
+    "figure4_halfcheetah_tau.md": lambda: summarize(FIGURE4, FIGURE4_BY, "sac-eq48",
+                                                    names=FIGURE4_NAMES),
+    "figure4_halfcheetah_binds.md": lambda: binds(FIGURE4, FIGURE4_BY, FIGURE4_NAMES),
     "sac_screen_hopper.md": lambda: summarize(
         _held(R / "sac_screen_hopper", R / "sac_screen_hopper_numerics"), ["label"],
         "label=sac-eq48"),

@@ -196,7 +196,8 @@ def test_the_first_runs_table_is_what_summarize_prints_from_the_committed_csvs()
 
     root = Path(__file__).resolve().parents[1]
     readme = (root / "results" / "README.md").read_text()
-    for line in summarize([root / "results" / "hopper"]).splitlines():
+    names = {"teac": "teac-paper", "sac": "sac-eq48"}  # the configurations' stable names
+    for line in summarize([root / "results" / "hopper"], names=names).splitlines():
         assert line in readme, f"results/README.md lacks the summarize row: {line}"
 
 

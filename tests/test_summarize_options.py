@@ -177,3 +177,56 @@ def test_a_group_on_another_evaluation_grid_names_its_own_step_in_the_mark_colum
     rows = {r["group"]: r for r in table_rows(one_each)}  # one group each: the later step
     assert rows["variant=ppo"]["return at 50,000"] == "100 (100–100)"
     assert rows["variant=sac"]["return at 50,000"] == "480 (480–480) at 48,000"
+
+
+def test_name_labels_a_group_by_its_configurations_stable_name(tmp_path):
+    """``--name GROUP NAME`` relabels a group in the table, and ``--versus`` takes the name;
+    a group that is not there, a group named twice, a name already another group's label
+    or one name for two groups is one line naming the flag. Bug caught: a name dropped (the
+    table reads ``variant=sac, log_std_min=-20.0``), two groups merged under one name, or a
+    misspelt group let through so that the table silently keeps the field-based label."""
+    for variant, offset in (("sac", 0.0), ("teac", 50.0)):
+        for seed in (0, 1):
+            run = tmp_path / variant / f"seed={seed}"
+            write_run(run, [100.0 + offset + seed] * 25, variant=variant)
+            config = json.loads((run / "config.json").read_text())
+            config["config"]["log_std_min"] = -20.0
+            (run / "config.json").write_text(json.dumps(config))
+    runs = find_runs([tmp_path])
+    by = ["variant", "log_std_min"]
+    names = {"variant=sac, log_std_min=-20.0": "sac-eq48",
+             "variant=teac, log_std_min=-20.0": "teac-dual-adam"}
+    groups = group_runs(runs, by=by, names=names)
+    assert list(groups) == ["sac-eq48", "teac-dual-adam"]
+    assert [len(members) for members in groups.values()] == [2, 2]
+    rows = {r["group"]: r for r in table_rows(summarize([tmp_path], by, "sac-eq48",
+                                                        names=names))}
+    assert set(rows) == {"sac-eq48", "teac-dual-adam"}
+    assert rows["teac-dual-adam"][next(k for k in rows["teac-dual-adam"]
+                                       if k.startswith("80k–100k minus sac-eq48"))
+                                  ].startswith("+50")
+    # only the groups named are relabelled
+    one = group_runs(runs, by=by, names={"variant=teac, log_std_min=-20.0": "teac-dual-adam"})
+    assert list(one) == ["variant=sac, log_std_min=-20.0", "teac-dual-adam"]
+    with pytest.raises(ValueError, match=r"--name 'variant=tea': no such group; the groups "
+                                         r"are variant=sac, log_std_min=-20.0; variant=teac"):
+        group_runs(runs, by=by, names={"variant=tea": "x"})
+    with pytest.raises(ValueError, match="'sac-eq48': given to two groups"):
+        group_runs(runs, by=by, names=dict.fromkeys(names, "sac-eq48"))
+    with pytest.raises(ValueError, match="is another group's label"):
+        group_runs(runs, by=by, names={"variant=teac, log_std_min=-20.0":
+                                       "variant=sac, log_std_min=-20.0"})
+
+
+def test_name_flag_errors_are_one_line(tmp_path, capsys):
+    """The command line's ``--name``: a group named twice, and a group that is not there,
+    each exit 2 with one line naming ``--name`` (no traceback)."""
+    write_run(tmp_path / "sac" / "seed=0", [100.0] * 25, variant="sac")
+    for argv in (["summarize", str(tmp_path), "--by", "variant", "--name", "variant=sac", "a",
+                  "--name", "variant=sac", "b"],
+                 ["binds", str(tmp_path), "--by", "variant", "--name", "variant=sax", "a"],
+                 ["plot", str(tmp_path), "--by", "variant", "--name", "variant=sax", "a",
+                  "--out", str(tmp_path / "f.png")]):
+        assert cli.main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "--name 'variant=sa" in err, err

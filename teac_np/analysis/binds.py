@@ -93,10 +93,10 @@ def run_numbers(prog):
             "kl_mean": mean_block_kl(prog), **last}
 
 
-def binds(paths, by=None):
+def binds(paths, by=None, names=None):
     """The Markdown table of :mod:`teac_np.analysis.binds` for the runs in or below
     ``paths``, grouped by ``by``, with the correlations over all runs below it."""
-    groups = group_runs(find_runs(paths), by)
+    groups = group_runs(find_runs(paths), by, names)
     head = ["group", "seeds", "updates with exact KL > τ", "the same, after 80k",
             "largest batch exact KL", "batch exact KL, mean over evaluations",
             "α at the last evaluation", "β at the last evaluation",
@@ -136,7 +136,7 @@ def binds(paths, by=None):
     return "\n".join(lines)
 
 
-def plot_binds(paths, out, by=None):
+def plot_binds(paths, out, by=None, names=None):
     """The figure: binding fraction, α and the largest batch KL over steps per group, and
     each run's 80k–100k return against its binding fraction."""
     import matplotlib
@@ -147,7 +147,7 @@ def plot_binds(paths, out, by=None):
     from teac_np.analysis.plotting import band, check_writable, curve_label
 
     check_writable(out)
-    groups = group_runs(find_runs(paths), by)
+    groups = group_runs(find_runs(paths), by, names)
     fig, axes = plt.subplots(2, 2, figsize=(11, 7.5))
     (ax_frac, ax_alpha), (ax_kl, ax_ret) = axes
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]

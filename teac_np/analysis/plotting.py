@@ -99,9 +99,10 @@ PPO_PANELS = [("clip_fraction", "fraction of samples clipped (|r − 1| > ε)", 
               ("entropy", "policy entropy", "linear")]
 
 
-def plot_runs(run_dirs, out, diagnostics_out=None, by=None):
+def plot_runs(run_dirs, out, diagnostics_out=None, by=None, names=None):
     """Write the learning-curve figure to ``out`` and the diagnostics figure beside it;
-    ``by`` names the fields that group the runs (:func:`teac_np.analysis.runs.group_runs`).
+    ``by`` names the fields that group the runs and ``names`` gives groups their
+    configurations' stable names (:func:`teac_np.analysis.runs.group_runs`).
     Grouped by one numeric field, the figure gains a row: each seed's 80k–100k score
     against the field's value."""
     import matplotlib
@@ -114,7 +115,7 @@ def plot_runs(run_dirs, out, diagnostics_out=None, by=None):
     diagnostics_out = Path(diagnostics_out or out.with_name(out.stem + "_diagnostics.png"))
     for path in (out, diagnostics_out):
         check_writable(path)
-    groups = group_runs(run_dirs, by)
+    groups = group_runs(run_dirs, by, names)
     env = ", ".join(dict.fromkeys(runs[0][2].get("env", "") for runs in groups.values()))
 
     envs = list(dict.fromkeys(runs[0][2].get("env", "") for runs in groups.values()))

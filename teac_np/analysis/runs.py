@@ -186,9 +186,32 @@ def _value_order(run, by):
     return key
 
 
-def group_runs(run_dirs, by=None):
+def _named(labels, names):
+    """``labels`` with each one that ``names`` maps replaced by its stable name; a label of
+    ``names`` that is no group's, or a name given to two groups, is an error naming it."""
+    present = set(labels)
+    for label, name in names.items():
+        if label not in present:
+            raise ValueError(f"--name {label!r}: no such group; the groups are "
+                             + "; ".join(sorted(present)))
+        if name in present - {label}:
+            raise ValueError(f"--name {label!r} {name!r}: {name!r} is another group's label")
+    given = {}
+    for label, name in names.items():
+        if name in given:
+            raise ValueError(f"--name {name!r}: given to two groups, {given[name]!r} and "
+                             f"{label!r}")
+        given[name] = label
+    return [names.get(label, label) for label in labels]
+
+
+def group_runs(run_dirs, by=None, names=None):
     """Runs grouped by the fields ``by`` (swept values or config fields), or by default by
     their swept values other than the seed (sweep runs) or :func:`run_labels`.
+
+    ``names`` maps a group's label to the configuration's stable name, which then labels
+    the group (``{"variant=teac, log_std_min=-20.0": "teac-dual-adam"}``): every label it
+    names must be a group, and no two groups may get one name.
 
     Returns ``{label: [(run_dir, progress, config), …]}``: with ``by``, groups in the order
     of their values (numbers by value); otherwise in the order runs were given.
@@ -208,6 +231,8 @@ def group_runs(run_dirs, by=None):
                       for label, (_, _, config) in zip(labels, loaded, strict=True)]
     else:
         labels = run_labels([c for _, _, c in loaded])
+    if names:
+        labels = _named(labels, names)
     envs = {config.get("env") for _, _, config in loaded}
     if len(envs) > 1:
         labels = [f"{c.get('env')}: {label}" for label, (_, _, c) in zip(labels, loaded,

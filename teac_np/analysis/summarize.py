@@ -164,14 +164,16 @@ def _in_progress(run, prog, config):
         sweep_state(run) in ("pending", "running", "stopped")  # sweep.json only when short
 
 
-def summarize(paths, by=None, versus=None, window=None, marks=None):
+def summarize(paths, by=None, versus=None, window=None, marks=None, names=None):
     """The table (a Markdown string) of the runs in or below ``paths``, grouped by ``by``;
     ``versus`` names the group every other is compared with (on each environment its own,
-    when the runs span several). ``window`` (START, END) is the score window and ``marks``
-    the steps of the return columns (steps as numbers or their text, e.g. ``"1e6"``); given,
-    they must lie within the runs' evaluations (:func:`check_window`, :func:`check_marks`),
-    else a one-line ValueError naming ``--window`` or ``--marks``."""
-    groups = group_runs(find_runs(paths), by)
+    when the runs span several; a stable name of ``names`` may stand for its group).
+    ``names`` labels groups by their configurations' names (:func:`group_runs`).
+    ``window`` (START, END) is the score window and ``marks`` the steps of the return columns
+    (steps as numbers or their text, e.g. ``"1e6"``); given, they must lie within the runs'
+    evaluations (:func:`check_window`, :func:`check_marks`), else a one-line ValueError
+    naming ``--window`` or ``--marks``."""
+    groups = group_runs(find_runs(paths), by, names)
     all_steps, _ = aligned([m for members in groups.values() for m in members],
                            "eval_return_mean")
     window = WINDOW if window is None else check_window(steps_of("--window", window), all_steps)
