@@ -36,6 +36,10 @@ def test_smoke_run_writes_config_progress_and_checkpoint(tmp_path):
     env = saved["environments"][0]
     assert len(saved["environments"]) == 1 and env == provenance.environment()
     assert env["numpy"] == np.__version__ and env["mujoco"] and env["gymnasium"]
+    # NumPy's SIMD dispatch is recorded (its AVX-512 and AVX2 kernels give runs that part):
+    # the targets this CPU runs, not every target NumPy was built with
+    from numpy._core._multiarray_umath import __cpu_features__
+    assert all(__cpu_features__[target] for target in env["numpy_simd"].split())
     rows = progress_rows(tmp_path)
     assert tuple(rows[0]) == CSV_COLUMNS
     assert [int(r["step"]) for r in rows] == [300, 600]

@@ -41,8 +41,11 @@ def recorded_commits(run_dir):
 
 
 def environment():
-    """Python, NumPy, OpenBLAS (version and the kernel it chose for this CPU), MuJoCo,
-    Gymnasium and the CPU model: what a run's numbers depend on besides the code."""
+    """Python, NumPy and the SIMD kernels it dispatches to on this CPU, OpenBLAS (version and
+    the kernel it chose), MuJoCo, Gymnasium and the CPU model: what a run's numbers depend
+    on besides the code. The SIMD entry tells two hosts apart that the rest names alike: a
+    float32 ``np.log1p`` differs by up to 2 ulp between NumPy's AVX-512 and AVX2 kernels,
+    and training carries that into every later number."""
     import platform
     from importlib import metadata
 
@@ -59,8 +62,19 @@ def environment():
     return {"python": platform.python_version(), "numpy": version("numpy"),
             "blas": f"{blas.get('internal_api')} {blas.get('version')} "
                     f"({blas.get('architecture')})" if blas else None,
-            "mujoco": version("mujoco"), "gymnasium": version("gymnasium"),
-            "cpu": _cpu_model()}
+            "numpy_simd": _numpy_simd(), "mujoco": version("mujoco"),
+            "gymnasium": version("gymnasium"), "cpu": _cpu_model()}
+
+
+def _numpy_simd():
+    """The SIMD targets NumPy dispatches to here, beyond its baseline (e.g. ``"X86_V3
+    X86_V4 AVX512_ICL"``; ``NPY_DISABLE_CPU_FEATURES`` removes some); None when NumPy does
+    not say."""
+    try:
+        from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+    except ImportError:
+        return None
+    return " ".join(target for target in __cpu_dispatch__ if __cpu_features__.get(target))
 
 
 def _cpu_model():
