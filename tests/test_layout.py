@@ -165,19 +165,37 @@ def modules_on_disk():
             if p.name != "__init__.py"}
 
 
-def readme_table_paths():
-    """The backticked paths in the first column of the README's "What is where" table."""
-    section = README.read_text().split("## What is where", 1)[1].split("\n## ", 1)[0]
-    rows = [ln for ln in section.splitlines() if ln.startswith("| `")]
+CODE_PAGE = ROOT / "docs" / "code.md"
+
+
+def table_paths(text, heading=None):
+    """The backticked paths in the first column of a Markdown table's rows (of the section
+    under ``heading`` when given)."""
+    if heading is not None:
+        text = text.split(heading, 1)[1].split("\n## ", 1)[0]
+    rows = [ln for ln in text.splitlines() if ln.startswith("| `")]
     return {p for row in rows for p in re.findall(r"`([^`]+)`", row.split("|")[1])}
 
 
-def test_readme_what_is_where_lists_every_module_and_only_real_paths():
-    listed = readme_table_paths()
-    missing = sorted(modules_on_disk() - listed)
+def test_readme_what_is_where_lists_every_package_and_only_real_paths():
+    """The README's short table: every subpackage (as ``teac_np/NAME/``) and top-level
+    module of the package, and every other top-level directory the project keeps."""
+    listed = table_paths(README.read_text(), "## What is where")
+    wanted = {f"{p.parent.relative_to(ROOT).as_posix()}/" if p.parent != PACKAGE
+              else p.relative_to(ROOT).as_posix() for p in map(ROOT.joinpath, modules_on_disk())}
+    wanted |= {"derivations/", "notebooks/", "results/", "docs/", "tests/", "scripts/"}
+    missing = sorted(wanted - listed)
     assert not missing, f"README's What is where misses {missing}"
     absent = sorted(p for p in listed if not (ROOT / p.rstrip("/")).exists())
     assert not absent, f"README's What is where lists paths that do not exist: {absent}"
+
+
+def test_code_page_lists_every_module_and_only_real_paths():
+    listed = table_paths(CODE_PAGE.read_text())
+    missing = sorted(modules_on_disk() - listed)
+    assert not missing, f"docs/code.md misses {missing}"
+    absent = sorted(p for p in listed if not (ROOT / p.rstrip("/")).exists())
+    assert not absent, f"docs/code.md lists paths that do not exist: {absent}"
 
 
 def test_package_docstring_names_every_module():
