@@ -27,7 +27,7 @@ from teac_np.training.envs import make_env  # noqa: E402
 from teac_np.training.ppo_config import make_ppo_config  # noqa: E402
 
 T, BATCH = 256, 64
-TOL = 1e-10
+TOL = 1e-13  # float64 round-off: the largest gap measured is 1.8e-15 (advantages, returns)
 
 
 def _collect(tmp_path, config):
