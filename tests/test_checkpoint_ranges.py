@@ -254,6 +254,22 @@ def test_eval_of_an_actor_whose_outputs_overflow_is_one_line_without_numpy_warni
     assert code == 0 and "return over 1 episodes" in out and not err.strip(), err  # control
 
 
+def test_resume_of_an_actor_whose_outputs_overflow_stops_before_the_simulator_sees_it(
+        tmp_path, teac_run):
+    """Weights of 1e30 resumed by ``train``: one line naming the non-finite action, before
+    MuJoCo is handed a NaN control (it would write MUJOCO_LOG.TXT into the working directory
+    and print its warnings), and no NumPy overflow warning."""
+    run = shutil.copytree(teac_run, tmp_path / "run")
+    _edit(run, lambda arrays, meta: arrays.update(actor=arrays["actor"] * 1e30))
+    cwd = tmp_path / "cwd"
+    cwd.mkdir()
+    code, _, err = run_cli("train", "--resume", run, "--steps", "800", "--no-progress",
+                           cwd=cwd)
+    assert code != 0 and len(err.strip().splitlines()) == 1, err
+    assert "the policy's action is not finite at step 600" in err and "Traceback" not in err
+    assert "Warning" not in err and "MuJoCo" not in err and not list(cwd.iterdir()), err
+
+
 def test_a_nan_observation_gives_a_non_finite_action_that_is_refused_too():
     """NaN passes through a matmul quietly (no floating-point flag), so the action itself is
     checked as well: here the actor is sound and the observation is not."""

@@ -139,7 +139,12 @@ class Trainer:
         if self.t < cfg.start_steps:
             a = self.action_rng.uniform(-1.0, 1.0, self.agent.act_dim)
         else:
-            a = self.agent.act(self.obs)
+            with np.errstate(over="ignore", invalid="ignore"):  # the check below names it
+                a = self.agent.act(self.obs)
+            if not np.isfinite(a).all():  # never hand the simulator a NaN control
+                raise TrainingError(f"the policy's action is not finite at step {self.t} "
+                                    f"(its actor's outputs overflow: huge or broken weights); "
+                                    f"{self._kept()}")
         obs2, r, terminated, truncated, _ = self.env.step(self.scale(a))
         self.buffer.add(self.obs, a, r, obs2, terminated)
         self.ep_return += float(r)
