@@ -54,8 +54,8 @@ try:
     ROOT = repo_root()
 except FileNotFoundError:  # outside a checkout: only TEAC_NP_RESULTS_DIR can name results
     ROOT = None
-print("repository root:", ROOT)
-print("this run writes to:", RUN_DIR)
+print("committed results:", "results/ of this checkout" if ROOT else "none (not a checkout)")
+print("this run writes to a temporary directory:", f".../{RUN_DIR.parent.name}/{RUN_DIR.name}")
 
 # %% [markdown]
 # ## The configuration
@@ -186,7 +186,7 @@ savefig(fig, "06_trust_region.png")
 # `results/hopper/<variant>_seed<k>/` holds the project's longer runs, seeds 0-2, each with
 # `progress.csv` and `config.json`. Their `config.json` says `variant` `teac` and `sac`, and
 # the figures and printouts below are labelled so, but neither is what those presets make
-# now (`results/hopper/README.md`):
+# in this version of the code (`results/hopper/README.md`):
 # * `teac_seed<k>` is `teac-paper`, the paper as written (β and α by Eq. 49's plain step,
 #   log-std clamp −20), which `make_config("paper")` makes;
 # * `sac_seed<k>` is `sac-eq48`, α ≡ 0 with β by Eq. 48's plain projected step at the
@@ -205,11 +205,14 @@ committed = [RESULTS / name for name in expected if RESULTS is not None
              and (RESULTS / name / "progress.csv").is_file()
              and (RESULTS / name / "config.json").is_file()]
 missing = [name for name in expected if RESULTS is None or RESULTS / name not in committed]
+# the directory as the checkout names it (results/hopper), not as this machine's disk does
+SHOWN = (RESULTS.relative_to(ROOT).as_posix() if RESULTS is not None and ROOT is not None
+         and RESULTS.is_relative_to(ROOT) else RESULTS)
 if not committed:
-    print(f"No committed results under {RESULTS} yet (expected <variant>_seed<k>/progress.csv "
+    print(f"No committed results under {SHOWN} yet (expected <variant>_seed<k>/progress.csv "
           "and config.json); skipping this section.")
 else:
-    print(f"found {len(committed)} runs under {RESULTS}: {[p.name for p in committed]}")
+    print(f"found {len(committed)} runs under {SHOWN}: {[p.name for p in committed]}")
     if missing:
         print(f"missing (left out of the figures): {missing}")
 

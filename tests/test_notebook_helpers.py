@@ -60,10 +60,9 @@ def test_savefig_writes_a_non_empty_png_into_figdir(tmp_path, monkeypatch):
     monkeypatch.setattr(notebook, "FIGDIR", tmp_path)
     fig, ax = plt.subplots(figsize=(3, 2))
     ax.plot([0, 1, 2], [0, 1, 4])
-    path = notebook.savefig(fig, "probe.png")
+    assert notebook.savefig(fig, "probe.png") is None  # a cell ending with it shows no path
     plt.close(fig)
-    assert path == tmp_path / "probe.png"
-    data = path.read_bytes()
+    data = (tmp_path / "probe.png").read_bytes()
     assert data[:8] == PNG_SIGNATURE and len(data) > 1024
 
 

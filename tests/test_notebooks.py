@@ -144,6 +144,19 @@ def test_committed_ipynb_shows_its_figures(name):
 
 
 @pytest.mark.parametrize("name", sorted(EXPECTED_FIGURES))
+def test_committed_ipynb_shows_no_path_of_the_machine_that_made_it(name):
+    """No output shows where the sync wrote its figures (``PosixPath('/tmp/…')``) or any
+    other path of the machine that executed it: a student sees the figure, not our disk."""
+    nb = nbformat.read(NB_DIR / f"{name}.ipynb", as_version=4)
+    for i, cell in enumerate(nb.cells):
+        for output in cell.get("outputs", []):
+            text = output.get("text", "") + output.get("data", {}).get("text/plain", "")
+            assert "PosixPath(" not in text and "teac_np_sync_" not in text, (
+                f"{name}: cell {i} shows a path: {text[:120]!r}")
+            assert str(ROOT) not in text, f"{name}: cell {i} shows {ROOT}: {text[:120]!r}"
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED_FIGURES))
 def test_notebook_opens_with_what_it_teaches_and_closes_with_what_to_try_next(name):
     nb = jupytext.read(NB_DIR / f"{name}.py", fmt="py:percent")
     first, last = nb.cells[0], nb.cells[-1]

@@ -39,10 +39,11 @@ def setup_printing() -> None:
     np.set_printoptions(precision=4, suppress=True, linewidth=100)
 
 
-def savefig(fig, name: str) -> Path:
-    """Lay out ``fig``, write it to ``FIGDIR / name`` at 100 dpi, show it; return the path.
+def savefig(fig, name: str) -> None:
+    """Lay out ``fig``, write it to ``FIGDIR / name`` at 100 dpi and show it.
 
-    The notebook tests check that every promised figure is written to ``FIGDIR``.
+    The notebook tests check that every promised figure is written to ``FIGDIR``. Nothing
+    is returned, so a cell that ends with the call shows the figure and no path.
     """
     import matplotlib.pyplot as plt
 
@@ -50,7 +51,6 @@ def savefig(fig, name: str) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.show()
-    return path
 
 
 def repo_root(*starts: Path) -> Path:
