@@ -97,29 +97,47 @@ def check_agent(arrays, config, path, t=None):
 def check_run(arrays, config, env, path):
     """Everything :func:`check_agent` checks, then the loop, the buffer, the environment's
     counter and the generators of a run on the environment ``env`` (a gymnasium env)."""
-    t, ep_len, episodes = (int(v) for v in arrays["loop.counters"])
+    t, ep_len, episodes = check_counters(arrays, config, env, path)
+    check_agent(arrays, config, path, t)
+    check_loop_values(arrays, config, t, ep_len, episodes, path)
+    _check_buffer(arrays, config, t, path)
+    check_env_and_generators(arrays, env, ep_len, path, GENERATORS)
+
+
+def check_counters(arrays, config, env, path):
+    """``loop.counters`` [t, episode length, episodes, ...] in range; returns those three.
+    PPO's loop keeps the same three first (``ppo.state_ranges``)."""
+    t, ep_len, episodes = (int(v) for v in arrays["loop.counters"][:3])
     check_range(t, "loop.counters[0] (step)", path, 0, config.total_steps,
                 why="the run's total_steps, from config.json or --steps")
-    limit = getattr(getattr(env, "spec", None), "max_episode_steps", None)
+    limit = _episode_limit(env)
     check_range(ep_len, "loop.counters[1] (episode length)", path, 0,
                 t if limit is None else min(t, limit - 1),
                 why="at most the step" + ("" if limit is None else
                                           f", and below the episode limit {limit}"))
     check_range(episodes, "loop.counters[2] (episodes)", path, 0, t - ep_len,
                 why="each finished episode took at least one step")
-    check_agent(arrays, config, path, t)
-    _check_loop_values(arrays, config, t, ep_len, episodes, path)
-    _check_buffer(arrays, config, t, path)
+    return t, ep_len, episodes
+
+
+def _episode_limit(env):
+    return getattr(getattr(env, "spec", None), "max_episode_steps", None)
+
+
+def check_env_and_generators(arrays, env, ep_len, path, keys):
+    """``env.elapsed_steps`` (if saved) and the generators' states among ``keys``."""
     if "env.elapsed_steps" in arrays:
-        steps = ep_len if limit is not None else -1
+        steps = ep_len if _episode_limit(env) is not None else -1
         check_range(arrays["env.elapsed_steps"], "env.elapsed_steps", path, steps, steps,
                     why="the time limit's count of the episode's steps, -1 without one")
-    for key in GENERATORS:
+    for key in keys:
         if key in arrays:
             check_generator(arrays[key], key, path)
 
 
-def _check_loop_values(arrays, config, t, ep_len, episodes, path):
+def check_loop_values(arrays, config, t, ep_len, episodes, path):
+    """``loop.floats`` [episode return, elapsed, last_eval] and ``loop.recent``, the same in
+    TEAC's and PPO's loops."""
     ep_return, elapsed, last_eval = (float(v) for v in arrays["loop.floats"])
     if ep_len == 0:
         check_range(ep_return, "loop.floats[0] (episode return)", path, 0, 0,
