@@ -23,7 +23,8 @@ Subpackages, each importing only those before it (``tests/test_layout.py``):
   SB3's SAC or PPO, as a sweep's run).
 * ``ppo``, PPO-clip on the same layers: ``ppo.losses`` (one function per equation),
   ``ppo.normalize`` (running normalisers), ``ppo.agent``, ``ppo.rollout``, ``ppo.trainer``
-  (the loop), ``ppo.checkpoint``, ``ppo.evaluate`` and ``ppo.progress`` (its columns).
+  (the loop), ``ppo.checkpoint``, ``ppo.state_ranges`` (the valid range of every value its
+  checkpoint carries), ``ppo.evaluate`` and ``ppo.progress`` (its columns).
 * ``checks``: ``checks.gradcheck`` (finite differences), ``checks.suite``,
   ``checks.loss_checks`` and ``checks.ppo_checks`` (the registered checks),
   ``checks.report`` (the report).

@@ -11,7 +11,7 @@ from teac_np.checks import suite
 from teac_np.core import nn
 from teac_np.ppo import losses as L
 from teac_np.ppo.agent import PPOAgent
-from teac_np.ppo.normalize import ObsNormalizer, RewardScaler, RunningMeanStd
+from teac_np.ppo.normalize import ObsNormalizer, RewardScaler, RunningMeanStd, count_after
 from teac_np.training.checkpoint import CheckpointError
 from teac_np.training.ppo_config import make_ppo_config
 
@@ -202,6 +202,21 @@ def test_ppo_running_normalisers_resume_exactly_and_refuse_bad_state():
     bad["x.var"] = np.array(-0.5)
     with pytest.raises(CheckpointError, match=r"x.var = -0.5 is out of range"):
         b.load_state(bad, "x")
+
+
+def test_ppo_normaliser_count_after_n_samples_is_the_loops_rounded_sum():
+    """``count_after(n)``, which a resume holds a count to, is 1e-4 + 1 + ... + 1 as
+    ``update`` rounds it: equal to the loop's own sums, and one more sample is one more
+    rounded addition across powers of two (where the sums round)."""
+    rms, counts = RunningMeanStd(()), []
+    for _ in range(3000):
+        rms.update(np.zeros(1))
+        counts.append(rms.count)
+    assert [count_after(n) for n in range(1, 3001)] == counts
+    for k in (11, 20, 33, 45, 52):
+        for n in range(2**k - 3, 2**k + 3):
+            assert count_after(n) + 1.0 == count_after(n + 1), (k, n)
+    assert count_after(0) == 1e-4 and count_after(10**12) - 1e-4 == 10**12
 
 
 def test_ppo_orthogonal_initialisation_and_gains():

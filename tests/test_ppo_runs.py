@@ -4,11 +4,14 @@ hostile checkpoints refused in one line, and train/eval/sweep/summarize on PPO r
 from __future__ import annotations
 
 import csv
+import json
 
 import numpy as np
 import pytest
+from test_hostile_files import assert_one_line_error, run_cli
 
 from teac_np import cli
+from teac_np.ppo.normalize import count_after
 from teac_np.ppo.trainer import PPOTrainer, resume
 from teac_np.training import checkpoint
 from teac_np.training.ppo_config import make_ppo_config
@@ -54,9 +57,12 @@ def test_ppo_resume_is_exact_with_normalisers_and_rollout_position(straight, tmp
     assert _rows(tmp_path / "b" / "progress.csv") == _rows(straight.out / "progress.csv")
 
 
-def _hostile(straight, tmp_path, key, value):
+def _edited(straight, tmp_path, edit):
+    """A copy of the straight run (at step 1536, 48 updates) whose checkpoint ``edit``
+    (arrays, meta) changed."""
     arrays, meta = checkpoint.load(straight.out / "checkpoint.npz")
-    arrays[key] = value(arrays[key].copy())
+    arrays = {k: np.array(v, copy=True) for k, v in arrays.items()}
+    edit(arrays, meta)
     run = tmp_path / "run"
     run.mkdir()
     (run / "config.json").write_text((straight.out / "config.json").read_text())
@@ -65,11 +71,24 @@ def _hostile(straight, tmp_path, key, value):
     return run
 
 
+def _hostile(straight, tmp_path, key, value):
+    return _edited(straight, tmp_path, lambda arrays, meta: arrays.update(
+        {key: value(arrays[key])}))
+
+
 def _set(index, value):
     def edit(a):
         a.reshape(-1)[index] = value
         return a
     return edit
+
+
+def _rng_edit(text, inc=0, **fields):
+    """A generator's JSON state with ``inc`` added to its increment and ``fields`` set."""
+    state = json.loads(str(text))
+    state["state"]["inc"] += inc
+    state.update(fields)
+    return np.array(json.dumps(state))
 
 
 @pytest.mark.parametrize("key,edit,words", [
@@ -82,8 +101,39 @@ def _set(index, value):
     ("ppo.opt.v", _set(0, -1.0), "ppo.opt.v[0] = -1.0 is out of range"),
     ("loop.counters", _set(0, 2**62), "loop.counters[0] (step)"),
     ("loop.counters", _set(1, 10**9), "loop.counters[1] (episode length)"),
-    ("ppo.n_updates", lambda a: np.array(5), "ppo.n_updates = 5 is not"),
+    ("ppo.n_updates", lambda a: np.array(5), "ppo.n_updates = 5 is out of range: must be 48"),
     ("rollout.ended", _set(0, 2.0), "rollout.ended[0] = 2.0 is out of range"),
+    # the log-std (ppo.params[5123:5126] for Hopper's 11 → 64 → 64 → 3 actor)
+    ("ppo.params", _set(5123, 800.0), "ppo.params[5123] (log-std 0) = 800.0 is out of range: "
+                                      "must be in [-20.0, 20.0]"),
+    ("ppo.params", _set(5125, -21.0), "ppo.params[5125] (log-std 2) = -21.0"),
+    # the schedule: 6 rollouts of 2 epochs × 4 minibatches by step 1536
+    ("ppo.opt.t", lambda a: np.array(2**62), "ppo.opt.t = 4611686018427387904 is out of "
+                                             "range: must be 48"),
+    ("ppo.n_updates", lambda a: np.array(2**62), "ppo.n_updates = 4611686018427387904"),
+    ("loop.counters", _set(3, 5), "loop.counters[3] (rollouts) = 5 is out of range: must be 6"),
+    ("env.elapsed_steps", lambda a: np.array(a + 1), "env.elapsed_steps ="),
+    # the loop's values
+    ("loop.floats", _set(1, -3.0), "loop.floats[1] (elapsed seconds) = -3.0 is out of range"),
+    ("loop.floats", _set(2, np.nan), "loop.floats[2] (last evaluation) = nan at step 1536"),
+    ("loop.counters", _set(2, 3), "loop.recent holds 10 returns after 3 episodes"),
+    ("loop.recent", lambda a: a[:9], "loop.recent holds 9 returns after"),
+    ("rollout.obs", _set(7, 11.0), "rollout.obs[0, 7] = 11.0 is out of range: must be in "
+                                   "[-10.0, 10.0]"),
+    ("rollout.rew", _set(2, -10.5), "rollout.rew[2] = -10.5 is out of range"),
+    # the generators
+    ("rng.batch_rng", lambda a: _rng_edit(a, inc=-1), "rng.batch_rng state.inc is even"),
+    ("env.rng", lambda a: _rng_edit(a, has_uint32=7), "env.rng has_uint32 = 7"),
+    ("rng.eval_env", lambda a: np.array("{}"), "rng.eval_env is not a generator state"),
+    # the normalisers: bounds under which their arithmetic cannot overflow, and their counts
+    ("ppo.obs_rms.var", _set(0, 1e300), "ppo.obs_rms.var[0] = 1e+300 is out of range: must be "
+                                        "in [0, 1e+200]"),
+    ("ppo.obs_rms.mean", _set(1, -1e300), "ppo.obs_rms.mean[1] = -1e+300"),
+    ("ppo.ret_rms.count", lambda a: np.array(1e300), "ppo.ret_rms.count = 1e+300"),
+    ("ppo.obs_rms.count", lambda a: a + 0.5, "ppo.obs_rms.count = 1537.5001 is out of range: "
+                                             "must be 1537.0001 (1e-4 plus 1537 observations"),
+    ("ppo.ret_rms.count", lambda a: a - 1, "ppo.ret_rms.count = 1535.0001 is out of range"),
+    ("ppo.ret_rms.ret", lambda a: np.array(1e300), "ppo.ret_rms.ret = 1e+300"),
 ])
 def test_ppo_hostile_checkpoint_is_refused_in_one_line(straight, tmp_path, capsys, key, edit,
                                                       words):
@@ -92,6 +142,109 @@ def test_ppo_hostile_checkpoint_is_refused_in_one_line(straight, tmp_path, capsy
     err = capsys.readouterr().err
     assert code == 2
     assert err.count("\n") == 1 and words in err and "Traceback" not in err, err
+
+
+def _at_step(t, ep_len=None):
+    """An edit moving the run to step ``t`` (and its episode to ``ep_len`` steps) with every
+    other counter consistent with it: rollouts, rollout position, updates, Adam's steps, the
+    normalisers' counts and the time limit's count."""
+    def edit(arrays, meta):
+        counters = arrays["loop.counters"]
+        ep = int(counters[1]) if ep_len is None else ep_len
+        n_steps, per = SMALL["n_steps"], SMALL["n_epochs"] * SMALL["n_minibatches"]
+        arrays["loop.counters"] = np.array([t, ep, counters[2], t // n_steps], np.int64)
+        arrays["rollout.pos"] = np.array(t % n_steps)
+        arrays["ppo.n_updates"] = arrays["ppo.opt.t"] = np.array(per * (t // n_steps))
+        arrays["ppo.obs_rms.count"] = np.array(count_after(1 + t))
+        arrays["ppo.ret_rms.count"] = np.array(count_after(t))
+        arrays["env.elapsed_steps"] = np.array(ep)
+    return edit
+
+
+@pytest.mark.parametrize("edit, steps, words", [
+    (_at_step(64_000_000), [], "loop.counters[0] (step) = 64000000 is out of range: must be in "
+                               "[0, 1536] (the run's total_steps, from config.json or --steps)"),
+    (_at_step(2 * 10**9, ep_len=10**9), ["--steps", str(2 * 10**9 + 10)],
+     "loop.counters[1] (episode length) = 1000000000 is out of range: must be in [0, 99] (at "
+     "most the step, and below the episode limit 100)"),
+], ids=["step-beyond-total-steps", "episode-beyond-its-time-limit"])
+def test_ppo_counters_consistent_with_each_other_are_held_to_the_run(straight, tmp_path,
+                                                                     capsys, edit, steps,
+                                                                     words):
+    """Counters that agree with each other (64M steps is 250,000 rollouts, 2M updates) are
+    still held to the run: the step to its total_steps, the episode to its time limit."""
+    run = _edited(straight, tmp_path, edit)
+    config = (run / "config.json").read_bytes()
+    code = cli.main(["train", "--resume", str(run), *steps, "--progress", "none"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and words in err, err
+    assert (run / "config.json").read_bytes() == config
+
+
+def test_ppo_the_discounted_return_is_zero_at_an_episodes_start(straight, tmp_path, capsys):
+    """The run ends 16 steps into an episode, G = 15.4; moved to the episode's start (length,
+    return and time-limit count 0), its G must be 0 too: the reward scaler resets it."""
+    def edit(arrays, meta):
+        arrays["loop.counters"][1] = arrays["loop.floats"][0] = 0
+        arrays["env.elapsed_steps"] = np.array(0)
+
+    run = _edited(straight, tmp_path, edit)
+    assert cli.main(["train", "--resume", str(run), "--progress", "none"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "ppo.ret_rms.ret = 15.4" in err and "must be 0" in err, err
+
+
+def test_ppo_the_edit_of_the_counters_alone_is_consistent(straight, tmp_path, capsys):
+    """Control for the test above: at 64M steps with --steps just beyond, the file resumes."""
+    run = _edited(straight, tmp_path, _at_step(64_000_000))
+    assert cli.main(["train", "--resume", str(run), "--steps", "64000100", "--progress",
+                     "none"]) == 0, capsys.readouterr().err
+
+
+def test_ppo_resume_with_fewer_steps_than_done_is_refused_and_config_json_kept(straight,
+                                                                               tmp_path,
+                                                                               capsys):
+    """As TEAC's resume: --steps below the checkpoint's step is one line, and config.json
+    keeps its total_steps (it was rewritten to 200 and the resume exited 0)."""
+    run = _edited(straight, tmp_path, lambda arrays, meta: None)
+    config = (run / "config.json").read_bytes()
+    code = cli.main(["train", "--resume", str(run), "--steps", "200", "--progress", "none"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1, err
+    assert "loop.counters[0] (step) = 1536 is out of range: must be in [0, 200]" in err, err
+    assert (run / "config.json").read_bytes() == config
+
+
+@pytest.mark.parametrize("key, value, command, words", [
+    ("ppo.params", (5124, 800.0), "train", "ppo.params[5124] (log-std 1) = 800.0"),
+    ("ppo.params", (5124, 800.0), "eval", "ppo.params[5124] (log-std 1) = 800.0"),
+    ("ppo.n_updates", 2**62, "eval", "ppo.n_updates = 4611686018427387904 is out of range: "
+                                     "must be in [0, 48] (8 minibatch steps per rollout, 6 "
+                                     "rollouts in total_steps=1536)"),
+    ("ppo.opt.t", 2**62, "eval", "ppo.opt.t = 4611686018427387904 is out of range: must be 48"),
+    ("ppo.n_updates", 44, "eval", "ppo.n_updates = 44 is not a multiple of n_epochs × "
+                                  "n_minibatches = 8"),
+    ("ppo.obs_rms.count", 1e300, "eval", "ppo.obs_rms.count = 1e+300"),
+    ("ppo.obs_rms.count", 2000.5, "eval", "ppo.obs_rms.count = 2000.5 is out of range: must be "
+                                          "1e-4 plus a whole number of observations"),
+], ids=["log-std-train", "log-std-eval", "n-updates", "adam-t", "n-updates-mid-rollout",
+        "obs-count-huge", "obs-count-not-whole"])
+def test_ppo_values_the_audit_found_are_refused_by_the_real_command_line(
+        straight, tmp_path, key, value, command, words):
+    """Through a subprocess, as a user runs it: exit 2, one line, no traceback. ``eval``
+    knows no step: the updates are capped at what total_steps' rollouts run."""
+    def edit(arrays, meta):
+        if isinstance(value, tuple):
+            arrays[key].reshape(-1)[value[0]] = value[1]
+        else:
+            arrays[key] = np.array(value, arrays[key].dtype)
+    run = _edited(straight, tmp_path, edit)
+    path = run / "checkpoint.npz"
+    args = (["train", "--resume", run, "--steps", "2000", "--progress", "none"]
+            if command == "train" else ["eval", path, "--episodes", "1"])
+    code, _, err = run_cli(*args)
+    assert_one_line_error(code, err, str(path), words)
+    assert "Warning" not in err
 
 
 def test_ppo_eval_of_a_policy_with_non_finite_outputs_is_one_line(straight, tmp_path, capsys):

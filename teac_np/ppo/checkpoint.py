@@ -2,11 +2,9 @@
 
 The file is written and read by ``teac_np.training.checkpoint`` (``save``, ``load``,
 ``check_against``): numeric arrays and JSON only, every member's name, dtype and shape
-checked before its data is read, floats finite. On top of that every counter and
-statistic PPO carries is range-checked, one line naming the key: normaliser counts ≥ 0 and
-variances ≥ 0, the rollout position in [0, n_steps), Adam's step counter ≥ 0 and equal to
-the update count, and the step counter equal to rollouts × n_steps + position. The
-metadata says ``"algo": "ppo"``; ``config.json`` is the truth on resume, as for TEAC.
+checked before its data is read, floats finite. On top of that every counter and value PPO
+carries is range-checked, one line naming the key: the rules are in ``ppo.state_ranges``.
+The metadata says ``"algo": "ppo"``; ``config.json`` is the truth on resume, as for TEAC.
 """
 
 from __future__ import annotations
@@ -18,16 +16,17 @@ from pathlib import Path
 import numpy as np
 
 from teac_np import __version__
+from teac_np.ppo import state_ranges
 from teac_np.ppo.progress import PPO_COLUMNS
 from teac_np.training import checkpoint, rundir
-from teac_np.training.checkpoint import CheckpointError, Upto, check_range
+from teac_np.training.checkpoint import CheckpointError, Upto
 from teac_np.training.envs import (
     env_state,
     restore_env_state,
     rng_state_json,
     set_rng_state_json,
 )
-from teac_np.training.ppo_config import LIMITS, ppo_from_dict
+from teac_np.training.ppo_config import ppo_from_dict
 from teac_np.training.provenance import write_run_config
 
 FLOATS = ("ep_return", "elapsed", "last_eval")
@@ -75,41 +74,19 @@ def expected_state(trainer):
     return expected
 
 
-def check_counters(arrays, config, path):
-    """The loop's counters in range and consistent with each other, one line naming the key."""
-    counters = arrays["loop.counters"]
-    t = int(check_range(counters[0], "loop.counters[0] (step)", path, 0, LIMITS["total_steps"]))
-    for i, name in ((1, "episode length"), (2, "episodes"), (3, "rollouts")):
-        check_range(counters[i], f"loop.counters[{i}] ({name})", path, 0, t,
-                    why="at most one per step")
-    rollouts, ep_len = int(counters[3]), int(counters[1])
-    pos, n_updates = int(arrays["rollout.pos"]), int(arrays["ppo.n_updates"])
-    per_rollout = config.n_epochs * config.n_minibatches
-    checks = [
-        (rollouts * config.n_steps + pos == t, f"loop.counters rollouts = {rollouts} with "
-         f"rollout.pos = {pos} does not make step {t} (rollouts × n_steps + pos)"),
-        (n_updates == rollouts * per_rollout, f"ppo.n_updates = {n_updates} is not rollouts × "
-         f"n_epochs × n_minibatches = {rollouts * per_rollout}"),
-        (int(arrays["ppo.opt.t"]) == n_updates, f"ppo.opt.t = {int(arrays['ppo.opt.t'])} is "
-         f"not the update count {n_updates}"),
-    ]
-    if "env.elapsed_steps" in arrays:
-        steps = int(arrays["env.elapsed_steps"])
-        checks.append((steps == ep_len, f"env.elapsed_steps = {steps} is not the episode "
-                       f"length {ep_len}"))
-    for ok, why in checks:
-        if not ok:
-            raise CheckpointError(f"{path}: {why}")
+def check(trainer, arrays, path):
+    """Hold a checkpoint's arrays to ``trainer``'s: shapes, dtypes, finite floats (NaN only
+    in last_eval before the first evaluation), then every range (``ppo.state_ranges``)."""
+    checkpoint.check_against(arrays, expected_state(trainer), path, nan_at=NAN_BEFORE_FIRST_EVAL)
+    state_ranges.check_run(arrays, trainer, path)
 
 
 def load(trainer, arrays, path="checkpoint"):
     """Restore a trainer from a checkpoint's arrays, every one checked first."""
-    expected = expected_state(trainer)
-    checkpoint.check_against(arrays, expected, path, nan_at=NAN_BEFORE_FIRST_EVAL)
-    trainer.rollout.load_state(arrays, path)  # each raises a CheckpointError naming the key
+    check(trainer, arrays, path)
+    trainer.rollout.load_state(arrays, path)
     trainer.agent.load_state(arrays, path)
     trainer.rewards.load_state(arrays, "ppo.ret_rms", path)
-    check_counters(arrays, trainer.config, path)
     trainer.obs_n = arrays["loop.obs_n"].copy()
     trainer.t, trainer.ep_len, trainer.episodes, trainer.rollouts = (
         int(v) for v in arrays["loop.counters"])
@@ -120,7 +97,7 @@ def load(trainer, arrays, path="checkpoint"):
     gens["rng.eval_env"] = trainer.eval_env.unwrapped.np_random
     for key, gen in gens.items():
         _restore(set_rng_state_json, path, key, gen, arrays[key])
-    if "env.sim_state" not in expected:
+    if "env.sim_state" not in arrays:
         raise CheckpointError(f"{path}: exact resume of PPO needs a MuJoCo environment")
     _restore(restore_env_state, path, "env.sim_state, env.rng", trainer.env, arrays)
     trainer.saved_step = trainer.t

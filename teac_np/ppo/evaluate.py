@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from teac_np.ppo import state_ranges
 from teac_np.ppo.agent import PolicyError, PPOAgent
 from teac_np.training import checkpoint
 from teac_np.training.envs import trusted_env_id
@@ -32,6 +33,7 @@ def load_agent(path, env=None):
     expected = agent.state()
     arrays, _ = checkpoint.load(path, expected, skip=NOT_THE_AGENT)
     checkpoint.check_against(arrays, expected, str(path))
+    state_ranges.check_agent(arrays, agent, str(path))
     agent.load_state(arrays, str(path))
     return agent, config
 

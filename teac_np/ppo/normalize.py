@@ -4,10 +4,15 @@ running standard deviation of the discounted return (``derivations/running_norma
 Both follow the statistics that CleanRL's wrappers and SB3's ``VecNormalize`` keep: the
 count starts at 1e-4 (a prior of mean 0, variance 1 with that weight), batches are merged
 by Chan et al.'s parallel rule, and ``x / sqrt(var + 1e-8)`` is clipped to ±clip. Their
-state is a few arrays, saved in the checkpoint and checked on load (count ≥ 0, var ≥ 0).
+state is a few arrays, saved in the checkpoint and checked on load: count in [0, 10^13],
+|mean| and |G| at most 10^100, var in [0, 10^200] (what a run's count of samples, given
+``total_steps`` ≤ 10^12, can reach; the count of a run is checked exactly by
+``ppo.state_ranges``, with :func:`count_after`).
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -15,6 +20,27 @@ from teac_np.training.checkpoint import check_range
 
 PRIOR_COUNT = 1e-4
 EPS = 1e-8
+# Bounds on a loaded state under which no product in ``update`` can overflow: with count ≤
+# 10^13, var·count ≤ 10^213 and δ² ≤ (|x| + 10^100)², far below float64's 1.8·10^308.
+MAX_COUNT, MAX_MEAN, MAX_VAR = 1e13, 1e100, 1e200
+
+
+def count_after(n):
+    """The count after ``n`` one-sample updates from the prior, as ``update`` computes it:
+    1e-4 plus 1.0, n times, each sum rounded. Within a binade [2^k, 2^(k+1)) the sums are
+    exact (1 is a multiple of the spacing), so only the step into the next one rounds:
+    O(log n) additions instead of n."""
+    x = PRIOR_COUNT
+    while n > 0:
+        if x < 1.0:
+            x, n = x + 1.0, n - 1
+            continue
+        top = 2.0 ** math.frexp(x)[1]  # the next power of two above x
+        exact = min(n, math.ceil(top - x) - 1)  # x + j < top for every j ≤ exact
+        x, n = x + exact, n - exact
+        if n:
+            x, n = x + 1.0, n - 1
+    return x
 
 
 class RunningMeanStd:
@@ -47,14 +73,22 @@ class RunningMeanStd:
                 f"{prefix}.count": np.array(self.count, np.float64)}
 
     def load_state(self, arrays, prefix, path="checkpoint"):
-        """Restore, refusing a count below 0 or a negative variance (one line naming the key)."""
-        count = float(check_range(arrays[f"{prefix}.count"], f"{prefix}.count", path, 0,
-                                  why="a count of samples"))
-        var = check_range(np.asarray(arrays[f"{prefix}.var"]), f"{prefix}.var", path, 0,
-                          why="a variance")
+        """Restore, refusing a state outside :func:`check_stats` (one line naming the key)."""
+        check_stats(arrays, prefix, path)
         self.mean = np.array(arrays[f"{prefix}.mean"], np.float64)
-        self.var = np.array(var, np.float64)
-        self.count = count
+        self.var = np.array(arrays[f"{prefix}.var"], np.float64)
+        self.count = float(arrays[f"{prefix}.count"])
+
+
+def check_stats(arrays, prefix, path="checkpoint"):
+    """A saved count in [0, 10^13], mean in ±10^100 and variance in [0, 10^200]: bounds no
+    run passes, under which ``update`` cannot overflow."""
+    check_range(arrays[f"{prefix}.count"], f"{prefix}.count", path, 0, MAX_COUNT,
+                why="a count of samples")
+    check_range(arrays[f"{prefix}.mean"], f"{prefix}.mean", path, -MAX_MEAN, MAX_MEAN,
+                why="a mean the update cannot overflow on")
+    check_range(arrays[f"{prefix}.var"], f"{prefix}.var", path, 0, MAX_VAR,
+                why="a variance the update cannot overflow on")
 
 
 class ObsNormalizer:
@@ -103,4 +137,5 @@ class RewardScaler:
 
     def load_state(self, arrays, prefix, path="checkpoint"):
         self.rms.load_state(arrays, prefix, path)
-        self.ret = float(arrays[f"{prefix}.ret"])
+        self.ret = float(check_range(arrays[f"{prefix}.ret"], f"{prefix}.ret", path, -MAX_MEAN,
+                                     MAX_MEAN, why="a discounted return"))

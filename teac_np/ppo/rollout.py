@@ -63,12 +63,16 @@ class Rollout:
         """Restore; the position must lie in [0, n_steps) (a full rollout is never saved)."""
         pos = int(check_range(arrays["rollout.pos"], "rollout.pos", path, 0, self.n_steps,
                               high_open=True, why="the next row of the rollout"))
-        for name in ("terminated", "ended"):
-            check_range(arrays[f"rollout.{name}"], f"rollout.{name}", path, 0, 1,
-                        integral=True, why="a flag")
-        if np.any(arrays["rollout.terminated"] > arrays["rollout.ended"]):
-            raise CheckpointError(
-                f"{path}: rollout.terminated is set where rollout.ended is not")
+        check_flags(arrays, path)
         for name in FIELDS:
             getattr(self, name)[...] = arrays[f"rollout.{name}"]
         self.pos = pos
+
+
+def check_flags(arrays, path="checkpoint"):
+    """``rollout.terminated`` and ``rollout.ended`` 0 or 1, terminated only where ended."""
+    for name in ("terminated", "ended"):
+        check_range(arrays[f"rollout.{name}"], f"rollout.{name}", path, 0, 1, integral=True,
+                    why="a flag")
+    if np.any(arrays["rollout.terminated"] > arrays["rollout.ended"]):
+        raise CheckpointError(f"{path}: rollout.terminated is set where rollout.ended is not")

@@ -117,6 +117,9 @@ LIMITS = {"n_steps": 1_000_000, "n_epochs": 10_000, "n_minibatches": 1_000_000,
           "total_steps": 10**12, "eval_every": 10**12, "eval_episodes": 100_000,
           "blas_threads": 256}
 MAX_WIDTH, MAX_LAYERS = 8192, 16
+# |log-std| of the policy, at initialisation and in a checkpoint (σ = e^±20; TEAC's log-std
+# layer clamps at −20 too).
+LOG_STD_BOUND = 20.0
 
 
 def ppo_field_docs():
@@ -155,8 +158,9 @@ def _check_numbers(config):
     for name in ("gamma", "gae_lambda"):
         if not 0.0 <= getattr(config, name) <= 1.0:
             raise ValueError(f"{name} must be in [0, 1], got {getattr(config, name)}")
-    if not math.isfinite(config.log_std_init) or abs(config.log_std_init) > 20:
-        raise ValueError(f"log_std_init must be in [-20, 20], got {config.log_std_init}")
+    if not math.isfinite(config.log_std_init) or abs(config.log_std_init) > LOG_STD_BOUND:
+        raise ValueError(f"log_std_init must be in [-{LOG_STD_BOUND:g}, {LOG_STD_BOUND:g}], "
+                         f"got {config.log_std_init}")
     if config.max_episode_steps is not None and config.max_episode_steps <= 0:
         raise ValueError(f"max_episode_steps must be > 0, got {config.max_episode_steps}")
     for name, bound in LIMITS.items():

@@ -1,0 +1,135 @@
+"""The valid range of every counter and value a PPO checkpoint carries, checked on load.
+
+As ``training.state_ranges`` does for TEAC: ``checkpoint.check_against`` has already checked
+each array's shape and dtype and that its floats are finite (NaN only in last_eval); here
+each value is held to the range the code that wrote it keeps it in, and every refusal is one
+line naming the file and the key (``checkpoint.check_range``). t is the step, N ``n_steps``,
+U = ``n_epochs`` × ``n_minibatches`` the minibatch steps of one update, T ``total_steps``,
+E ``eval_every``.
+
+The agent (``PPOAgent.state``; checked by ``teac-np eval`` too, where t is unknown):
+
+- ``ppo.params``: finite; its log-std part in [−20, 20] (``ppo_config.LOG_STD_BOUND``, the
+  range of ``log_std_init``).
+- ``ppo.n_updates``: U·⌊t/N⌋ on resume (one update of U minibatch steps per full rollout);
+  on evaluation a multiple of U, at most U·⌊T/N⌋.
+- ``ppo.opt.t``: n_updates (Adam steps once per minibatch step); ``ppo.opt.v`` ≥ 0 (a mean
+  of g²); ``ppo.opt.m`` and ``ppo.opt.v`` 0 while t = 0.
+- ``ppo.obs_rms``: with ``norm_obs``, count = 1e-4 + n as n one-sample updates round it
+  (``normalize.count_after``), n = 1 + t on resume (the first reset's observation, then one
+  per step), at most 1 + T on evaluation; without, the prior (count 1e-4, mean 0, var 1).
+  Mean and var within ``normalize.check_stats``'s bounds.
+
+The loop (``ppo.checkpoint.state``), on resume:
+
+- ``loop.counters`` [t, episode length, episodes, rollouts]: the first three as TEAC's
+  (``training.state_ranges.check_counters``: t in [0, T], the episode length below the
+  episode limit); rollouts ⌊t/N⌋, and ``rollout.pos`` t mod N (a full rollout is updated
+  before anything is saved).
+- ``loop.floats`` and ``loop.recent``: as TEAC's (elapsed ≥ 0, last_eval NaN exactly while
+  t < E, min(episodes, 10) recent returns).
+- ``loop.obs_n`` and ``rollout.obs`` in ±``obs_clip`` with ``norm_obs``; ``rollout.rew`` in
+  ±``reward_clip`` with ``norm_reward``; ``rollout.terminated``, ``rollout.ended`` flags.
+- ``ppo.ret_rms``: with ``norm_reward``, count 1e-4 + t (one return per step), G (``.ret``)
+  0 when the episode length is 0; without, the prior and G = 0; |G| ≤ 10^100.
+- ``env.elapsed_steps`` and the generators ``rng.*``, ``env.rng``: as TEAC's.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from teac_np.ppo import normalize
+from teac_np.ppo.rollout import check_flags
+from teac_np.training import state_ranges
+from teac_np.training.checkpoint import CheckpointError, check_range
+from teac_np.training.ppo_config import LOG_STD_BOUND
+
+GENERATORS = ("rng.batch_rng", "rng.action_rng", "rng.eval_env", "env.rng")
+
+
+def check_agent(arrays, agent, path, t=None):
+    """The log-std, the update count, Adam's state and the observation statistics of
+    ``agent``'s layout; ``t`` the loop's step if known (resume), else None (evaluation)."""
+    config, sl = agent.config, agent.slices[1]
+    for i, value in enumerate(np.asarray(arrays["ppo.params"])[sl]):
+        check_range(value, f"ppo.params[{sl.start + i}] (log-std {i})", path, -LOG_STD_BOUND,
+                    LOG_STD_BOUND, why="the range of log_std_init")
+    per = config.n_epochs * config.n_minibatches
+    if t is None:
+        most = config.total_steps // config.n_steps
+        n = int(check_range(arrays["ppo.n_updates"], "ppo.n_updates", path, 0, most * per,
+                            why=f"{per} minibatch steps per rollout, {most} rollouts in "
+                                f"total_steps={config.total_steps}"))
+        if n % per:
+            raise CheckpointError(f"{path}: ppo.n_updates = {n} is not a multiple of n_epochs "
+                                  f"× n_minibatches = {per}: a run saves between updates")
+    else:
+        n = per * (t // config.n_steps)
+        check_range(arrays["ppo.n_updates"], "ppo.n_updates", path, n, n,
+                    why=f"{per} minibatch steps per rollout, {t // config.n_steps} rollouts "
+                        f"by step {t}")
+    check_range(arrays["ppo.opt.t"], "ppo.opt.t", path, n, n,
+                why=f"Adam's step count: one step per minibatch step, n_updates={n}")
+    check_range(arrays["ppo.opt.v"], "ppo.opt.v", path, 0, why="Adam's mean of squares")
+    if n == 0:
+        for moment in ("m", "v"):
+            check_range(arrays[f"ppo.opt.{moment}"], f"ppo.opt.{moment}", path, 0, 0,
+                        why="Adam has taken no step")
+    samples = None if t is None else 1 + t
+    check_rms(arrays, "ppo.obs_rms", config.norm_obs, path, samples,
+              1 + config.total_steps, "observations (the first reset's, then one per step)")
+
+
+def check_rms(arrays, prefix, enabled, path, samples=None, most=None, what="samples"):
+    """A running normaliser's count, mean and variance: with ``enabled``, 1e-4 plus
+    ``samples`` one-sample updates (or a whole number of them up to ``most``); without, the
+    prior."""
+    normalize.check_stats(arrays, prefix, path)
+    key, prior = f"{prefix}.count", normalize.PRIOR_COUNT
+    if not enabled:
+        for name, value in (("count", prior), ("mean", 0.0), ("var", 1.0)):
+            check_range(arrays[f"{prefix}.{name}"], f"{prefix}.{name}", path, value, value,
+                        why="the prior: this normaliser is off")
+        return
+    count = float(arrays[key])
+    if samples is not None:
+        want = normalize.count_after(samples)
+        check_range(count, key, path, want, want, why=f"1e-4 plus {samples} {what}")
+        return
+    n = round(count - prior)
+    if not (0 <= n <= most and count == normalize.count_after(n)):
+        raise CheckpointError(f"{path}: {key} = {count!r} is out of range: must be 1e-4 plus "
+                              f"a whole number of {what}, at most {most}")
+
+
+def check_run(arrays, trainer, path):
+    """Everything :func:`check_agent` checks, then the loop, the rollout, the reward
+    normaliser, the environment's counter and the generators of ``trainer``'s run."""
+    config, n_steps = trainer.config, trainer.config.n_steps
+    t, ep_len, episodes = state_ranges.check_counters(arrays, config, trainer.env, path)
+    check_range(arrays["loop.counters"][3], "loop.counters[3] (rollouts)", path,
+                t // n_steps, t // n_steps, why=f"one per n_steps={n_steps} steps, by step {t}")
+    check_range(arrays["rollout.pos"], "rollout.pos", path, t % n_steps, t % n_steps,
+                why=f"step {t} mod n_steps={n_steps}: a full rollout is updated before a save")
+    check_agent(arrays, trainer.agent, path, t)
+    state_ranges.check_loop_values(arrays, config, t, ep_len, episodes, path)
+    _check_rollout(arrays, config, path)
+    check_rms(arrays, "ppo.ret_rms", config.norm_reward, path, t, what="returns (one per step)")
+    low, high = ((-normalize.MAX_MEAN, normalize.MAX_MEAN) if config.norm_reward and ep_len
+                 else (0, 0))
+    check_range(arrays["ppo.ret_rms.ret"], "ppo.ret_rms.ret", path, low, high,
+                why="the discounted return G: 0 at an episode's start and with norm_reward off")
+    state_ranges.check_env_and_generators(arrays, trainer.env, ep_len, path, GENERATORS)
+
+
+def _check_rollout(arrays, config, path):
+    if config.norm_obs:
+        for key in ("loop.obs_n", "rollout.obs"):
+            check_range(arrays[key], key, path, -config.obs_clip, config.obs_clip,
+                        why="a normalised observation, clipped to ±obs_clip")
+    if config.norm_reward:
+        check_range(arrays["rollout.rew"], "rollout.rew", path, -config.reward_clip,
+                    config.reward_clip, why="a scaled reward, clipped to ±reward_clip")
+    check_flags(arrays, path)
+
