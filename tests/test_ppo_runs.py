@@ -215,6 +215,67 @@ def test_ppo_resume_with_fewer_steps_than_done_is_refused_and_config_json_kept(s
     assert (run / "config.json").read_bytes() == config
 
 
+def _info(**changes):
+    def edit(arrays, meta):
+        for key, value in changes.items():
+            if value is None:
+                meta["last_info"].pop(key)
+            else:
+                meta["last_info"][key] = value
+    return edit
+
+
+LAST_INFO_CASES = [  # the straight run's last_info after its 6th update, one value edited
+    (_info(value_loss=-1.0), "last_info.value_loss = -1.0 is out of range: must be >= 0"),
+    (_info(approx_kl=-1e-3), "last_info.approx_kl = -0.001"),
+    (_info(grad_norm=-2.0), "last_info.grad_norm = -2.0"),
+    (_info(clip_fraction=1.5), "last_info.clip_fraction = 1.5 is out of range: must be in "
+                               "[0, 1]"),
+    (_info(explained_variance=2.0), "last_info.explained_variance = 2.0"),
+    (_info(lr=1.0), "last_info.lr = 1.0 is out of range: must be in [0, 0.0003]"),
+    (_info(log_std_mean=5.0), "last_info.log_std_mean = 5.0 is out of range: must be "),
+    (_info(loss=float("inf")), "last_info.loss = inf"),
+    (_info(entropy=float("nan")), "last_info.entropy = nan"),
+    (_info(surprise=1.0), "last_info has unknown keys surprise"),
+    (_info(epoch_kl=None), "last_info has no epoch_kl after 6 updates"),
+    (lambda arrays, meta: meta["last_info"].update(policy_loss="x"), "malformed last_info"),
+]
+
+
+@pytest.mark.parametrize("edit, words", LAST_INFO_CASES,
+                         ids=["value-loss", "approx-kl", "grad-norm", "clip-fraction",
+                              "explained-variance", "lr", "log-std-mean", "loss-inf",
+                              "entropy-nan", "unknown-key", "missing-key", "malformed"])
+def test_ppo_last_info_is_range_checked_on_resume(straight, tmp_path, capsys, edit, words):
+    run = _edited(straight, tmp_path, edit)
+    code = cli.main(["train", "--resume", str(run), "--steps", "2000", "--progress", "none"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and words in err, err
+    assert f"{run / 'checkpoint.npz'}" in err
+
+
+def test_ppo_last_info_explained_variance_may_be_nan(straight, tmp_path, capsys):
+    """Control: NaN is explained_variance's value when the returns do not vary."""
+    run = _edited(straight, tmp_path, _info(explained_variance=float("nan")))
+    assert cli.main(["train", "--resume", str(run), "--steps", "1600", "--progress",
+                     "none"]) == 0, capsys.readouterr().err
+
+
+def test_ppo_last_info_before_the_first_update_is_empty(tmp_path, capsys):
+    """A run stopped before its first update (step 100 of rollouts of 256) has no
+    diagnostics; a file claiming some is refused."""
+    out = tmp_path / "early"
+    _stopped_at(make_ppo_config(**SMALL), out, 100)
+    path = out / "checkpoint.npz"
+    arrays, meta = checkpoint.load(path)
+    assert meta["last_info"] == {}
+    meta["last_info"] = {"lr": 3e-4}
+    checkpoint.save(path, arrays, {k: v for k, v in meta.items() if k != "format"})
+    assert cli.main(["train", "--resume", str(out), "--progress", "none"]) == 2
+    err = capsys.readouterr().err
+    assert "last_info holds lr before the first update" in err, err
+
+
 @pytest.mark.parametrize("key, value, command, words", [
     ("ppo.params", (5124, 800.0), "train", "ppo.params[5124] (log-std 1) = 800.0"),
     ("ppo.params", (5124, 800.0), "eval", "ppo.params[5124] (log-std 1) = 800.0"),

@@ -3,8 +3,9 @@
 The file is written and read by ``teac_np.training.checkpoint`` (``save``, ``load``,
 ``check_against``): numeric arrays and JSON only, every member's name, dtype and shape
 checked before its data is read, floats finite. On top of that every counter and value PPO
-carries is range-checked, one line naming the key: the rules are in ``ppo.state_ranges``.
-The metadata says ``"algo": "ppo"``; ``config.json`` is the truth on resume, as for TEAC.
+carries, and the metadata's ``last_info``, is range-checked, one line naming the key: the
+rules are in ``ppo.state_ranges``. The metadata says ``"algo": "ppo"``; ``config.json`` is
+the truth on resume, as for TEAC.
 """
 
 from __future__ import annotations
@@ -102,6 +103,13 @@ def load(trainer, arrays, path="checkpoint"):
     _restore(restore_env_state, path, "env.sim_state, env.rng", trainer.env, arrays)
     trainer.saved_step = trainer.t
     rundir.truncate_progress(trainer.out / "progress.csv", trainer.t, PPO_COLUMNS)
+
+
+def last_info(meta, arrays, trainer, path):
+    """The metadata's diagnostics of the last update, each in its range."""
+    info = rundir.last_info(meta, path)
+    state_ranges.check_last_info(info, arrays, trainer.agent, path)
+    return info
 
 
 def _restore(setter, path, key, *args):

@@ -33,19 +33,26 @@ The loop (``ppo.checkpoint.state``), on resume:
 - ``ppo.ret_rms``: with ``norm_reward``, count 1e-4 + t (one return per step), G (``.ret``)
   0 when the episode length is 0; without, the prior and G = 0; |G| ≤ 10^100.
 - ``env.elapsed_steps`` and the generators ``rng.*``, ``env.rng``: as TEAC's.
+- the metadata's ``last_info`` (:func:`check_last_info`).
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from teac_np.ppo import normalize
+from teac_np.ppo.progress import UPDATE_KEYS
 from teac_np.ppo.rollout import check_flags
 from teac_np.training import state_ranges
 from teac_np.training.checkpoint import CheckpointError, check_range
 from teac_np.training.ppo_config import LOG_STD_BOUND
 
 GENERATORS = ("rng.batch_rng", "rng.action_rng", "rng.eval_env", "env.rng")
+# last_info: (low, high) of the diagnostics with a bound besides finiteness.
+INFO_BOUNDS = {"value_loss": (0, None), "approx_kl": (0, None), "grad_norm": (0, None),
+               "clip_fraction": (0, 1), "explained_variance": (None, 1)}
 
 
 def check_agent(arrays, agent, path, t=None):
@@ -133,3 +140,32 @@ def _check_rollout(arrays, config, path):
                     config.reward_clip, why="a scaled reward, clipped to ±reward_clip")
     check_flags(arrays, path)
 
+
+def check_last_info(info, arrays, agent, path):
+    """The metadata's diagnostics of the last update (``progress.UPDATE_KEYS``): none before
+    the first update, all of them after it; value_loss, approx_kl (a mean of (r − 1) −
+    log r ≥ 0) and grad_norm ≥ 0; clip_fraction in [0, 1]; explained_variance ≤ 1 or NaN
+    (returns that do not vary); lr in [0, lr]; log_std_mean the mean of the log-std in
+    ``ppo.params``; the rest finite (the exact KLs too: they may round below 0)."""
+    rollouts = int(arrays["loop.counters"][3])
+    unknown = sorted(set(info) - set(UPDATE_KEYS))
+    missing = sorted(set(UPDATE_KEYS) - set(info)) if rollouts else []
+    if unknown or missing:
+        raise CheckpointError(f"{path}: last_info has " + (
+            f"unknown keys {', '.join(unknown)}" if unknown else
+            f"no {', '.join(missing)} after {rollouts} updates"))
+    if info and not rollouts:
+        raise CheckpointError(f"{path}: last_info holds {', '.join(sorted(info))} before the "
+                              "first update (loop.counters[3] (rollouts) = 0)")
+    for key, value in info.items():
+        name = f"last_info.{key}"
+        if key == "explained_variance" and math.isnan(value):
+            continue
+        if key == "log_std_mean":
+            mean = float(np.mean(np.asarray(arrays["ppo.params"],
+                                            agent.flat.dtype)[agent.slices[1]]))
+            check_range(value, name, path, mean, mean, why="the mean of the log-std")
+        elif key == "lr":
+            check_range(value, name, path, 0, agent.config.lr, why="lr times the schedule")
+        else:
+            check_range(value, name, path, *INFO_BOUNDS.get(key, (None, None)))

@@ -197,7 +197,7 @@ def resume(run_dir, total_steps=None, env=None):
         rundir.check_dims(meta, path, config.env, trainer.agent.obs_dim, trainer.agent.act_dim)
         arrays, _ = C.load(path, checkpoint.expected_state(trainer))
         checkpoint.load(trainer, arrays, str(path))
-        trainer.last_info = rundir.last_info(meta, path)
+        trainer.last_info = checkpoint.last_info(meta, arrays, trainer, str(path))
     except BaseException:
         lock.release()
         raise
