@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import warnings
 
 import numpy as np
 import pytest
@@ -14,6 +15,7 @@ from teac_np import cli
 from teac_np.ppo.normalize import count_after
 from teac_np.ppo.trainer import PPOTrainer, resume
 from teac_np.training import checkpoint
+from teac_np.training.loop import TrainingError
 from teac_np.training.ppo_config import make_ppo_config
 from teac_np.training.runner import config_flags
 from teac_np.training.sweep_spec import expand
@@ -306,6 +308,73 @@ def test_ppo_values_the_audit_found_are_refused_by_the_real_command_line(
     code, _, err = run_cli(*args)
     assert_one_line_error(code, err, str(path), words)
     assert "Warning" not in err
+
+
+def _run_until_error(trainer):
+    """Run ``trainer`` to its TrainingError, turning any warning into a failure (none may
+    leak before the one line)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(TrainingError) as info:
+            trainer.run(progress=False)
+    message = str(info.value)
+    assert "\n" not in message
+    return message
+
+
+def test_ppo_a_non_finite_action_stops_the_run_before_anything_is_saved(tmp_path):
+    """A log-std of 800 (σ = e^800 = inf) after the save at step 300: the next sample is
+    refused at once, and the file of step 300, all finite, is what stays."""
+    trainer = PPOTrainer(make_ppo_config(**SMALL), tmp_path / "r")
+    env_step = trainer.env_step
+
+    def stepping():
+        if trainer.t == 310:
+            trainer.agent.log_std[0] = 800.0
+        env_step()
+
+    trainer.env_step = stepping
+    message = _run_until_error(trainer)
+    assert "the policy's action or value is not finite at step 311" in message, message
+    assert f"the checkpoint of step 300 in {tmp_path / 'r' / 'checkpoint.npz'} is kept" in message
+    arrays, _ = checkpoint.load(tmp_path / "r" / "checkpoint.npz")
+    assert arrays["loop.counters"][0] == 300
+    assert all(np.isfinite(a).all() for a in arrays.values() if a.dtype.kind == "f")
+
+
+def test_ppo_a_state_that_fails_the_readers_checks_is_not_saved(tmp_path):
+    """A NaN reward at step 290 reaches the rollout and the normaliser with no update before
+    the save at step 300 (updates at 256 and 512): that save is refused, in one line naming
+    the key, and no file is written."""
+    trainer = PPOTrainer(make_ppo_config(**SMALL), tmp_path / "r")
+    step = trainer.env.step
+
+    def poisoned(action):
+        obs, reward, terminated, truncated, info = step(action)
+        return obs, np.nan if trainer.t == 289 else reward, terminated, truncated, info
+
+    trainer.env.step = poisoned
+    message = _run_until_error(trainer)
+    assert "checkpoint.npz (not written): rollout.rew contains NaN or inf at step 300" in message
+    assert "no checkpoint was written" in message, message
+    assert not (tmp_path / "r" / "checkpoint.npz").exists()
+
+
+def test_ppo_an_update_that_takes_the_log_std_out_of_range_stops_the_run(tmp_path):
+    """The reader refuses a log-std outside [-20, 20], so the loop stops an update that
+    leaves it, before the next save."""
+    trainer = PPOTrainer(make_ppo_config(**SMALL), tmp_path / "r")
+    update = trainer.agent.update
+
+    def pushing(*args, **kwargs):
+        info = update(*args, **kwargs)
+        trainer.agent.log_std[1] = 25.0
+        return info
+
+    trainer.agent.update = pushing
+    message = _run_until_error(trainer)
+    assert "the policy's log-std left [-20, 20] in the update at step 256" in message, message
+    assert not (tmp_path / "r" / "checkpoint.npz").exists()
 
 
 def test_ppo_eval_of_a_policy_with_non_finite_outputs_is_one_line(straight, tmp_path, capsys):

@@ -4,8 +4,9 @@ The file is written and read by ``teac_np.training.checkpoint`` (``save``, ``loa
 ``check_against``): numeric arrays and JSON only, every member's name, dtype and shape
 checked before its data is read, floats finite. On top of that every counter and value PPO
 carries, and the metadata's ``last_info``, is range-checked, one line naming the key: the
-rules are in ``ppo.state_ranges``. The metadata says ``"algo": "ppo"``; ``config.json`` is
-the truth on resume, as for TEAC.
+rules are in ``ppo.state_ranges``. :func:`save` holds the loop's own state to the same
+rules, so a run never writes a file its resume would refuse. The metadata says
+``"algo": "ppo"``; ``config.json`` is the truth on resume, as for TEAC.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from teac_np.training.envs import (
     rng_state_json,
     set_rng_state_json,
 )
+from teac_np.training.loop import TrainingError
 from teac_np.training.ppo_config import ppo_from_dict
 from teac_np.training.provenance import write_run_config
 
@@ -59,13 +61,21 @@ def state(trainer):
 
 
 def save(trainer):
-    """Write ``checkpoint.npz`` atomically."""
+    """Write ``checkpoint.npz`` atomically, once the state passes the reader's checks (a
+    :class:`~teac_np.training.loop.TrainingError` naming the key, and nothing written, if
+    not)."""
     a = trainer.agent
     meta = {"algo": "ppo", "config": trainer.config.to_dict(), "teac_np_version": __version__,
             "env": trainer.config.env, "obs_dim": a.obs_dim, "act_dim": a.act_dim,
             "last_info": trainer.last_info, "exact_episode": trainer.env is not None
             and env_state(trainer.env) is not None}
-    checkpoint.save(trainer.out / "checkpoint.npz", state(trainer), meta)
+    arrays, path = state(trainer), trainer.out / "checkpoint.npz"
+    try:
+        check(trainer, arrays, f"{path} (not written)")
+        state_ranges.check_last_info(trainer.last_info, arrays, a, f"{path} (not written)")
+    except CheckpointError as exc:
+        raise TrainingError(f"{exc} at step {trainer.t}; {trainer.kept()}") from None
+    checkpoint.save(path, arrays, meta)
     trainer.saved_step = trainer.t
 
 

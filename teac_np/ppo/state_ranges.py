@@ -3,14 +3,15 @@
 As ``training.state_ranges`` does for TEAC: ``checkpoint.check_against`` has already checked
 each array's shape and dtype and that its floats are finite (NaN only in last_eval); here
 each value is held to the range the code that wrote it keeps it in, and every refusal is one
-line naming the file and the key (``checkpoint.check_range``). t is the step, N ``n_steps``,
-U = ``n_epochs`` × ``n_minibatches`` the minibatch steps of one update, T ``total_steps``,
-E ``eval_every``.
+line naming the file and the key (``checkpoint.check_range``). The loop runs the same checks
+on its own state before it saves one (``ppo.checkpoint.save``). t is the step, N
+``n_steps``, U = ``n_epochs`` × ``n_minibatches`` the minibatch steps of one update, T
+``total_steps``, E ``eval_every``.
 
 The agent (``PPOAgent.state``; checked by ``teac-np eval`` too, where t is unknown):
 
 - ``ppo.params``: finite; its log-std part in [−20, 20] (``ppo_config.LOG_STD_BOUND``, the
-  range of ``log_std_init``).
+  range of ``log_std_init``, which the loop stops an update from leaving).
 - ``ppo.n_updates``: U·⌊t/N⌋ on resume (one update of U minibatch steps per full rollout);
   on evaluation a multiple of U, at most U·⌊T/N⌋.
 - ``ppo.opt.t``: n_updates (Adam steps once per minibatch step); ``ppo.opt.v`` ≥ 0 (a mean
@@ -61,7 +62,7 @@ def check_agent(arrays, agent, path, t=None):
     config, sl = agent.config, agent.slices[1]
     for i, value in enumerate(np.asarray(arrays["ppo.params"])[sl]):
         check_range(value, f"ppo.params[{sl.start + i}] (log-std {i})", path, -LOG_STD_BOUND,
-                    LOG_STD_BOUND, why="the range of log_std_init")
+                    LOG_STD_BOUND, why="the range of log_std_init, which the loop keeps")
     per = config.n_epochs * config.n_minibatches
     if t is None:
         most = config.total_steps // config.n_steps

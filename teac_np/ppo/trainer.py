@@ -26,7 +26,7 @@ from teac_np.training import rundir
 from teac_np.training.envs import ActionScaler, make_env, trusted_env_id
 from teac_np.training.evaluate import deterministic_returns
 from teac_np.training.loop import TrainingError
-from teac_np.training.ppo_config import check_ppo_memory
+from teac_np.training.ppo_config import LOG_STD_BOUND, check_ppo_memory
 from teac_np.training.progress import LINE_EVERY, ProgressLines, install_sigint, progress_bar
 
 
@@ -72,7 +72,10 @@ class PPOTrainer:
         from threadpoolctl import threadpool_limits
 
         lock, self._lock = self._lock or rundir.RunLock(self.out), None
-        with lock, threadpool_limits(limits=self.config.blas_threads, user_api="blas"):
+        # An overflow stops the run in one line (the checks of each step, each update and
+        # each save), without NumPy's warnings before it; the values are unchanged.
+        with lock, threadpool_limits(limits=self.config.blas_threads, user_api="blas"), \
+                np.errstate(over="ignore", invalid="ignore"):
             return self._run(progress)
 
     def _run(self, progress):
@@ -112,6 +115,7 @@ class PPOTrainer:
         """One environment step with the sampled action (its clip to the bounds goes to the
         environment, the unclipped sample into the rollout)."""
         u, logp, v = self.agent.sample(self.obs_n, self.action_rng)
+        self._check_finite("the policy's action or value", u, logp, v)
         obs2, r, terminated, truncated, _ = self.env.step(self.scale(np.clip(u, -1.0, 1.0)))
         ended = bool(terminated or truncated)
         self.ep_return += float(r)
@@ -128,10 +132,23 @@ class PPOTrainer:
             self.obs_n = self.agent.obs_norm.update(obs2)
             if truncated and not terminated:  # bootstrap from V(s'), s' the last observation
                 boot = float(self.agent.value(self.agent.obs_norm(final))[0])
+                self._check_finite("the value of the episode's last observation", boot)
         else:
             self.obs_n = self.agent.obs_norm.update(obs2)
         self.rollout.add(obs_before, u, logp, v, scaled, bool(terminated), ended, boot)
         self.t += 1
+
+    def _check_finite(self, what, *values):
+        if not all(np.isfinite(x).all() for x in values):
+            raise TrainingError(f"{what} is not finite at step {self.t + 1} (weights or "
+                                f"log-std NaN, inf or too large); {self.kept()}")
+
+    def kept(self):
+        """What a run stopped by an error leaves behind, for its message."""
+        path = self.out / "checkpoint.npz"
+        if self.saved_step is None:
+            return f"no checkpoint was written ({path} does not exist)"
+        return f"the checkpoint of step {self.saved_step} in {path} is kept"
 
     def update(self):
         """GAE over the full rollout, then the epochs of minibatch steps."""
@@ -147,7 +164,12 @@ class PPOTrainer:
         info["lr"] = lr
         if not np.all(np.isfinite(self.agent.flat)):
             raise TrainingError(f"PPO parameters hold NaN or inf after the update at step "
-                                f"{self.t}; the checkpoint of step {self.saved_step} is kept")
+                                f"{self.t}; {self.kept()}")
+        if np.any(np.abs(self.agent.log_std) > LOG_STD_BOUND):
+            raise TrainingError(f"the policy's log-std left [-{LOG_STD_BOUND:g}, "
+                                f"{LOG_STD_BOUND:g}] in the update at step {self.t} "
+                                f"(max |log-std| {np.max(np.abs(self.agent.log_std)):.4g}); "
+                                f"{self.kept()}")
         self.rollout.pos = 0
         self.rollouts += 1
         self.last_info = {k: float(info[k]) for k in UPDATE_KEYS}

@@ -117,8 +117,8 @@ LIMITS = {"n_steps": 1_000_000, "n_epochs": 10_000, "n_minibatches": 1_000_000,
           "total_steps": 10**12, "eval_every": 10**12, "eval_episodes": 100_000,
           "blas_threads": 256}
 MAX_WIDTH, MAX_LAYERS = 8192, 16
-# |log-std| of the policy, at initialisation and in a checkpoint (σ = e^±20; TEAC's log-std
-# layer clamps at −20 too).
+# |log-std| of the policy, at initialisation and in every saved state (σ = e^±20; TEAC's
+# log-std layer clamps at −20 too): the loop stops a run whose update leaves it.
 LOG_STD_BOUND = 20.0
 
 
