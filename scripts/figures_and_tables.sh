@@ -101,20 +101,20 @@ if [ -n "$screen" ]; then
   teac-np plot $screen --by label --out $R/sac_screen_hopper.png
   table $R/sac_screen_hopper.md teac-np summarize $screen --by label --versus label=sac-eq48
 fi
-# PPO on Hopper-v5, 1M steps: ours and SB3's over seeds 0-9 each, and ours with SB3's three
-# choices (ppo-sb3, seeds 0-4), against SB3's (when its runs are in) over 900k-1M
+# PPO on Hopper-v5, 1M steps: ours, SB3's and ours with SB3's three choices (ppo-sb3) over
+# seeds 0-9 each, against SB3's (when its runs are in) over 900k-1M
 sb3_ppo=$(with_runs $R/ppo_hopper_sb3 $R/ppo_hopper_sb3_seeds5_9)
-ppo=$(echo $ppo_row $sb3_ppo $(with_runs $R/ppo_hopper_sb3_choices))
+ppo=$(echo $ppo_row $sb3_ppo $(with_runs $R/ppo_hopper_sb3_choices $R/ppo_hopper_sb3_choices_seeds5_9))
 if [ -n "$ppo" ]; then
   versus=$([ -n "$sb3_ppo" ] && echo "--versus variant=sb3-ppo" || true)
   teac-np plot $ppo --by variant --out $R/ppo_hopper.png
   table $R/ppo_hopper.md teac-np summarize $ppo --by variant $versus \
     --window 900000 1000000 --marks 100000 1000000
 fi
-# our PPO in float32 against float64 on seeds 0-4: is precision what separates it from SB3's?
-float32=$(with_runs $R/ppo_hopper_float32)
+# our PPO in float32 against float64 on seeds 0-9: is precision what separates it from SB3's?
+float32=$(with_runs $R/ppo_hopper_float32 $R/ppo_hopper_float32_seeds5_9)
 if [ -n "$float32" ]; then
-  table $R/ppo_hopper_float32.md teac-np summarize $R/ppo_hopper $float32 --by dtype \
+  table $R/ppo_hopper_float32.md teac-np summarize $ppo_row $float32 --by dtype \
     --versus dtype=float64 --window 900000 1000000 --marks 100000 1000000
 fi
 # the SAC final: sac-sb3 against sac-sb3-schedule over ten seeds (the screen's seeds 0-4 and
@@ -122,12 +122,15 @@ fi
 # Stable-Baselines3's own SAC (sb3-sac) over seeds 0-9; and the critic loss's 1/2 alone over
 # ten seeds (the numerics split's 0-4 and the calibration's 5-9), a change Adam undoes but for
 # its epsilon: the noise floor of a ten-seed comparison; and SAC at Tianshou's settings
-# (sac-tianshou, seeds 0-4), the anchor's own
+# (sac-tianshou, seeds 0-4), the anchor's own; and the screen's second best, the tanh
+# correction's 1e-6 alone (sac-sb3-schedule-eps), over ten seeds once its seeds 5-9 are in
 final_runs=$(with_runs $R/sac_final_hopper $R/sac_sb3_hopper $R/sac_half_calibration_hopper \
   $R/sac_tianshou_hopper)
+eps=$(with_runs $R/sac_sb3_schedule_eps_hopper)
 if [ -n "$final_runs" ]; then
   final=$(with_runs $R/sac_screen_hopper/label=sac-sb3 $R/sac_screen_hopper/label=sac-sb3-schedule \
-    $R/sac_screen_hopper_numerics/label=sac-sb3-schedule-half $final_runs)
+    $R/sac_screen_hopper_numerics/label=sac-sb3-schedule-half $final_runs \
+    ${eps:+$R/sac_screen_hopper_numerics/label=sac-sb3-schedule-eps $eps})
   teac-np plot $final --by label --out $R/sac_final_hopper.png
   table $R/sac_final_hopper.md teac-np summarize $final --by label --versus label=sac-sb3
 fi

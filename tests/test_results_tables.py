@@ -51,7 +51,8 @@ FIGURE1 = (R / "figure1_hopper", R / "probe_log_std_floor", R / "figure1_walker_
            R / "figure1_walker_cheetah_floor")
 OUR_PPO = (R / "ppo_hopper", R / "ppo_hopper_seeds5_9")
 SB3_PPO = (R / "ppo_hopper_sb3", R / "ppo_hopper_sb3_seeds5_9")
-PPO = (*OUR_PPO, *SB3_PPO, R / "ppo_hopper_sb3_choices")
+PPO = (*OUR_PPO, *SB3_PPO, R / "ppo_hopper_sb3_choices", R / "ppo_hopper_sb3_choices_seeds5_9")
+FLOAT32 = (R / "ppo_hopper_float32", R / "ppo_hopper_float32_seeds5_9")
 FIGURE1_TABLE = (*FIGURE1, *OUR_PPO)  # PPO is a row of the table, not a line
 FIGURE1_BY = ["variant", "log_std_min"]
 FIGURE1_NAMES = {"variant=teac, log_std_min=-5.0": "teac-floor",  # "The configurations"
@@ -74,6 +75,7 @@ SAC_SB3 = (R / "sac_screen_hopper" / "label=sac-sb3", R / "sac_final_hopper" / "
 TEAC_SB3_BASE = (R / "teac_sb3_base_hopper", R / "teac_sb3_base_tau_hopper",
                  R / "teac_sb3_base_tau001_hopper", R / "teac_sb3_base_alpha0_hopper",
                  R / "sac_sb3_floor_hopper")
+EPS = R / "sac_sb3_schedule_eps_hopper"  # the screen's second best, seeds 5-9
 FRESH = R / "teac_sac_hopper_seeds10_19"
 POOLED = (*SAC_SB3, R / "teac_sb3_base_hopper" / "label=teac-floor-sb3",
           R / "teac_sb3_base_tau_hopper" / "label=teac-floor-sb3-tau0.01",
@@ -108,12 +110,14 @@ TABLES = {  # each committed table, and the call scripts/figures_and_tables.sh m
         _held(*PPO), ["variant"], "variant=sb3-ppo" if _held(*SB3_PPO) else None,
         window=[900_000, 1_000_000], marks=[100_000, 1_000_000]),
     "ppo_hopper_float32.md": lambda: summarize(
-        [R / "ppo_hopper", R / "ppo_hopper_float32"], ["dtype"], "dtype=float64",
+        _held(*OUR_PPO, *FLOAT32), ["dtype"], "dtype=float64",
         window=[900_000, 1_000_000], marks=[100_000, 1_000_000]),
     "sac_final_hopper.md": lambda: summarize(
         _held(R / "sac_screen_hopper" / "label=sac-sb3",
               R / "sac_screen_hopper" / "label=sac-sb3-schedule",
-              R / "sac_screen_hopper_numerics" / "label=sac-sb3-schedule-half", *SAC_FINAL),
+              R / "sac_screen_hopper_numerics" / "label=sac-sb3-schedule-half", *SAC_FINAL,
+              *([R / "sac_screen_hopper_numerics" / "label=sac-sb3-schedule-eps", EPS]
+                if _held(EPS) else [])),
         ["label"],
         "label=sac-sb3"),
     "teac_sb3_base_hopper.md": lambda: summarize(_held(*SAC_SB3, *TEAC_SB3_BASE), ["label"],
