@@ -34,8 +34,8 @@
 #    α (Eq. 49) responds.
 #
 # With `TEAC_NP_SMALL=1` both runs are smoke tests (PPO trains 2 rollouts of 1,024 steps,
-# TEAC 2,500 steps); without it PPO trains 12 rollouts of 2,048 steps and TEAC 15,000 steps,
-# about a minute in all on one core.
+# TEAC 2,500 steps); without it PPO trains 12 rollouts of 2,048 steps and TEAC 15,000
+# steps.
 
 # %%
 import dataclasses
@@ -160,7 +160,7 @@ print(f"after the last epoch: {outside.mean():.1%} of samples outside the interv
 # %% [markdown]
 # ## TEAC on Hopper
 #
-# Now TEAC with the `teac` preset (Adam on α, log β, the log-std floored at −5), at the
+# Then TEAC with the `teac` preset (Adam on α, log β, the log-std floored at −5), at the
 # paper's sizes (two layers of 256, batches of 100), but with a shorter phase of uniform
 # random actions than the preset's 10,000 steps, so that it learns within a notebook. After
 # training we run as many more updates as one PPO update has Adam steps, and record
@@ -195,7 +195,7 @@ step_kl = np.array(step_kl)
 print(f"{N_UPDATES} more updates: KL(π_θ ‖ π_θ̂) of one step, on its batch: median "
       f"{np.median(step_kl):.2e} = τ × {np.median(step_kl) / tau:.2f}; 10-90% "
       f"[{np.quantile(step_kl, 0.1):.2e}, {np.quantile(step_kl, 0.9):.2e}]; "
-      f"above τ in {np.mean(step_kl > tau):.0%} of the updates; α now {teac.alpha:.3f}")
+      f"above τ in {np.mean(step_kl > tau):.0%} of the updates; α after them {teac.alpha:.3f}")
 
 # %% [markdown]
 # ## The KL of a step, an epoch and an update, against τ

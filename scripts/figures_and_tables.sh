@@ -33,7 +33,7 @@ figure1_names=(--name "variant=teac, log_std_min=-5.0" teac-floor
 floor_names=(--name log_std_min=-20.0 teac-dual-adam --name log_std_min=-5.0 teac-floor)
 figure4_names=(--name "variant=sac, tau=0.005" sac-eq48 --name "variant=teac, tau=0.005" teac-floor
   --name "variant=teac, tau=0.5" teac-floor-tau0.5)
-first_names=(--name teac teac-paper --name sac sac-eq48)
+hopper_names=(--name teac teac-paper --name sac sac-eq48)
 
 default_tau=$(with_runs $R/figure1_hopper/variant=teac/seed=0 $R/figure1_hopper/variant=teac/seed=1 \
   $R/figure1_hopper/variant=teac/seed=2)
@@ -163,8 +163,16 @@ if [ -n "$fresh" ]; then
     --versus label=sac-sb3
   table $R/teac_sac_hopper_seeds0_19_binds.md teac-np binds $pooled --by label
 fi
-# the first runs' and the divergence study's tables, printed again by the same summarize as
+# the two presets' configurations on Walker2d-v5 and HalfCheetah-v5, seeds 0-4: TEAC's
+# default against SAC on their shared base, each task against its own sac-sb3
+presets=$(with_runs $R/presets_walker_cheetah)
+if [ -n "$presets" ]; then
+  teac-np plot $presets --by label --out $R/presets_walker_cheetah.png
+  table $R/presets_walker_cheetah.md teac-np summarize $presets --by label --versus label=sac-sb3
+  table $R/presets_walker_cheetah_binds.md teac-np binds $presets --by label
+fi
+# results/hopper's and the divergence study's tables, printed by the same summarize as
 # the others, so that every table has the same columns
-table $R/summary.md teac-np summarize $R/hopper "${first_names[@]}"
+table $R/summary.md teac-np summarize $R/hopper "${hopper_names[@]}"
 table $R/divergence_candidates.md teac-np summarize $R/divergence_candidates/sweep --by label
 python scripts/refresh_tables.py

@@ -63,7 +63,7 @@ FIGURE1_NAMES = {"variant=teac, log_std_min=-5.0": "teac-floor",  # "The configu
 FLOOR_NAMES = {"log_std_min=-20.0": "teac-dual-adam", "log_std_min=-5.0": "teac-floor"}
 FIGURE4_NAMES = {"variant=sac, tau=0.005": "sac-eq48", "variant=teac, tau=0.005": "teac-floor",
                  "variant=teac, tau=0.5": "teac-floor-tau0.5"}
-FIRST_NAMES = {"teac": "teac-paper", "sac": "sac-eq48"}
+HOPPER_NAMES = {"teac": "teac-paper", "sac": "sac-eq48"}
 FLOOR = [R / "figure1_hopper" / "variant=teac", R / "probe_log_std_floor"]
 FIGURE4 = [R / "figure1_walker_cheetah" / "env=HalfCheetah-v5" / "variant=sac",
            R / "figure1_walker_cheetah_floor" / "env=HalfCheetah-v5", R / "figure4_halfcheetah_tau"]
@@ -75,13 +75,14 @@ SAC_SB3 = (R / "sac_screen_hopper" / "label=sac-sb3", R / "sac_final_hopper" / "
 TEAC_SB3_BASE = (R / "teac_sb3_base_hopper", R / "teac_sb3_base_tau_hopper",
                  R / "teac_sb3_base_tau001_hopper", R / "teac_sb3_base_alpha0_hopper",
                  R / "sac_sb3_floor_hopper")
+PRESETS = R / "presets_walker_cheetah"  # teac-floor-sb3 and sac-sb3 on Walker2d, HalfCheetah
 EPS = R / "sac_sb3_schedule_eps_hopper"  # the screen's second best, seeds 5-9
 FRESH = R / "teac_sac_hopper_seeds10_19"
 POOLED = (*SAC_SB3, R / "teac_sb3_base_hopper" / "label=teac-floor-sb3",
           R / "teac_sb3_base_tau_hopper" / "label=teac-floor-sb3-tau0.01",
           R / "teac_sb3_base_tau001_hopper", FRESH, R / "teac_sb3_base_tau01_hopper")
 TABLES = {  # each committed table, and the call scripts/figures_and_tables.sh makes for it
-    "summary.md": lambda: summarize([R / "hopper"], names=FIRST_NAMES),
+    "summary.md": lambda: summarize([R / "hopper"], names=HOPPER_NAMES),
     "divergence_candidates.md": lambda: summarize([R / "divergence_candidates" / "sweep"],
                                                   ["label"]),
     "figure1.md": lambda: summarize(_held(*FIGURE1_TABLE), FIGURE1_BY, "sac-eq48",
@@ -127,6 +128,8 @@ TABLES = {  # each committed table, and the call scripts/figures_and_tables.sh m
     "teac_sac_hopper_seeds0_19.md": lambda: summarize(_held(*POOLED), ["label"],
                                                       "label=sac-sb3"),
     "teac_sac_hopper_seeds0_19_binds.md": lambda: binds(_held(*POOLED), ["label"]),
+    "presets_walker_cheetah.md": lambda: summarize([PRESETS], ["label"], "label=sac-sb3"),
+    "presets_walker_cheetah_binds.md": lambda: binds([PRESETS], ["label"]),
 }
 
 

@@ -38,8 +38,12 @@ def test_smoke_run_writes_config_progress_and_checkpoint(tmp_path):
     assert env["numpy"] == np.__version__ and env["mujoco"] and env["gymnasium"]
     # NumPy's SIMD dispatch is recorded (its AVX-512 and AVX2 kernels give runs that part):
     # the targets this CPU runs, not every target NumPy was built with
+    import platform
+
     from numpy._core._multiarray_umath import __cpu_features__
     assert all(__cpu_features__[target] for target in env["numpy_simd"].split())
+    if platform.machine() in ("x86_64", "AMD64"):  # NumPy 2 dispatches beyond x86-64-v2
+        assert env["numpy_simd"], "no SIMD target recorded on an x86-64 CPU"
     rows = progress_rows(tmp_path)
     assert tuple(rows[0]) == CSV_COLUMNS
     assert [int(r["step"]) for r in rows] == [300, 600]

@@ -74,7 +74,8 @@ def save(trainer):
         check(trainer, arrays, f"{path} (not written)")
         state_ranges.check_last_info(trainer.last_info, arrays, a, f"{path} (not written)")
     except CheckpointError as exc:
-        raise TrainingError(f"{exc} at step {trainer.t}; {trainer.kept()}") from None
+        where = "" if " at step " in str(exc) else f" at step {trainer.t}"
+        raise TrainingError(f"{exc}{where}; {trainer.kept()}") from None
     checkpoint.save(path, arrays, meta)
     trainer.saved_step = trainer.t
 

@@ -15,7 +15,7 @@ The agent (``PPOAgent.state``; checked by ``teac-np eval`` too, where t is unkno
 - ``ppo.n_updates``: U·⌊t/N⌋ on resume (one update of U minibatch steps per full rollout);
   on evaluation a multiple of U, at most U·⌊T/N⌋.
 - ``ppo.opt.t``: n_updates (Adam steps once per minibatch step); ``ppo.opt.v`` ≥ 0 (a mean
-  of g²); ``ppo.opt.m`` and ``ppo.opt.v`` 0 while t = 0.
+  of g²); ``ppo.opt.m`` and ``ppo.opt.v`` 0 while n_updates = 0 (before the first full rollout).
 - ``ppo.obs_rms``: with ``norm_obs``, count = 1e-4 + n as n one-sample updates round it
   (``normalize.count_after``), n = 1 + t on resume (the first reset's observation, then one
   per step), at most 1 + T on evaluation; without, the prior (count 1e-4, mean 0, var 1).
