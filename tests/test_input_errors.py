@@ -157,6 +157,8 @@ BAD_COMMAND_LINES = [
     ("python -m teac_np.bench.ppo_speed", "teac_np.bench.ppo_speed", ["--bogus"]),
     ("python -m teac_np.checks.report", "teac_np.checks.report", ["--bogus"]),
     ("python scripts/sync_notebooks.py", "scripts/sync_notebooks", ["--bogus"]),
+    ("python scripts/simd_check.py", "scripts/simd_check", ["--bogus"]),
+    ("python scripts/simd_check.py", "scripts/simd_check", ["two"]),
     ("python scripts/profile_update.py", "scripts/profile_update", ["--bogus"]),
     ("python scripts/refresh_tables.py", "scripts/refresh_tables", ["--bogus"]),
     ("python scripts/bench_peers_check.py", "scripts/bench_peers_check", ["--bogus"]),
