@@ -145,10 +145,7 @@ class PPOTrainer:
 
     def kept(self):
         """What a run stopped by an error leaves behind, for its message."""
-        path = self.out / "checkpoint.npz"
-        if self.saved_step is None:
-            return f"no checkpoint was written ({path} does not exist)"
-        return f"the checkpoint of step {self.saved_step} in {path} is kept"
+        return rundir.kept(self.out, self.saved_step)
 
     def update(self):
         """GAE over the full rollout, then the epochs of minibatch steps."""

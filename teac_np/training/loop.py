@@ -95,7 +95,10 @@ class Trainer:
         from threadpoolctl import threadpool_limits
 
         lock, self._lock = self._lock or rundir.RunLock(self.out), None
-        with lock, threadpool_limits(limits=self.config.blas_threads, user_api="blas"):
+        # An overflow stops the run in one line (the checks of each action and each update),
+        # without NumPy's warnings before it; the values are unchanged.
+        with lock, threadpool_limits(limits=self.config.blas_threads, user_api="blas"), \
+                np.errstate(over="ignore", invalid="ignore"):
             return self._run(progress)
 
     def _run(self, progress):
@@ -139,8 +142,7 @@ class Trainer:
         if self.t < cfg.start_steps:
             a = self.action_rng.uniform(-1.0, 1.0, self.agent.act_dim)
         else:
-            with np.errstate(over="ignore", invalid="ignore"):  # the check below names it
-                a = self.agent.act(self.obs)
+            a = self.agent.act(self.obs)
             if not np.isfinite(a).all():  # never hand the simulator a NaN control
                 raise TrainingError(f"the policy's action is not finite at step {self.t} "
                                     f"(its actor's outputs overflow: huge or broken weights); "
@@ -181,11 +183,7 @@ class Trainer:
                                     f"(update {self.agent.n_updates}); {self._kept()}")
 
     def _kept(self):
-        path = self.out / "checkpoint.npz"
-        if self.saved_step is None:
-            return (f"no checkpoint was written ({path} does not exist; the first is saved "
-                    f"at step {self.config.eval_every})")
-        return f"the checkpoint of step {self.saved_step} in {path} is kept"
+        return rundir.kept(self.out, self.saved_step, self.config.eval_every)
 
     def evaluate(self, episodes=None):
         """Mean and std of the return of the deterministic policy tanh(μ) on the eval env."""

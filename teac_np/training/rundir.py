@@ -6,6 +6,7 @@
 - :func:`run_config`: the run's own ``config.json``, validated, is the truth on resume; the
   checkpoint must agree with it (:func:`check_meta`) in everything but ``total_steps``.
 - :func:`last_info`: the metadata's diagnostics, each in its range (``state_ranges``).
+- :func:`kept`: what a run stopped by an error leaves behind, for its message.
 - :func:`truncate_progress`: ``progress.csv`` is cut back to its last complete row at or
   before the checkpoint's step (a last line without its newline was cut mid-write).
 """
@@ -151,6 +152,17 @@ def last_info(meta, path, arrays=None, config=None):
     if arrays is not None:
         state_ranges.check_last_info(info, arrays, config, path)
     return info
+
+
+def kept(out, saved_step, first_save=None):
+    """What a run stopped by an error leaves in ``out``, for its one-line message: the
+    checkpoint of ``saved_step``, or none yet (saved first at step ``first_save``, if
+    given)."""
+    path = Path(out) / "checkpoint.npz"
+    if saved_step is None:
+        first = "" if first_save is None else f"; the first is saved at step {first_save}"
+        return f"no checkpoint was written ({path} does not exist{first})"
+    return f"the checkpoint of step {saved_step} in {path} is kept"
 
 
 def truncate_progress(path, step, columns):
