@@ -243,8 +243,11 @@ print(f"... and from E = −2 (below E_0): GAC η = {losses.eta_gac(0.99, -2.0, 
 # policy is the best response of Eq. 10 to the new π_old. Starting from N(0, 1), the
 # constant rule lets the entropy fall to −1 as fast as the proximal α-term allows; MORE and
 # GAC hold it up and let it come down gradually towards E_0. GAC's bound uses the current
-# entropy, already below E_old while the entropy falls, so it lets it fall faster than
-# MORE's.
+# entropy, already below E_old while the entropy falls, so on the way down it lets it fall
+# faster than MORE's. Near E_0 the sampled β gradient makes both wander; GAC's bound,
+# γ(E − E_0) + E_0, sits just under whatever the entropy is, so it pushes back only when the
+# entropy is below E_0 and lets it drift above: its entropy at the end can lie well above
+# E_0, and above MORE's, although it fell faster on the way down.
 
 # %%
 def eta_rule_run(rule, gamma=0.99, alpha=1.0, lr_beta=0.2, n_rounds=N_ROUNDS + 100):
