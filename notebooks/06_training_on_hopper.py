@@ -226,9 +226,13 @@ else:
     print("skipped: no committed results to plot")
 
 # %% [markdown]
-# Final returns per variant (mean ± std over seeds at the last evaluation all of its runs
-# share), the returns at the steps of the paper's Figure 1 where the runs reach them, and
-# the trust-region question again, now over whole runs.
+# Final returns per variant (mean ± std over seeds at the last evaluation step of any of its
+# runs), the returns at the steps of the paper's Figure 1 where the runs reach them, and
+# the trust-region question over whole runs. A run that stopped early has no value at the
+# later steps (`aligned` puts NaN there), and the mean below is a plain mean, so such a
+# variant prints `nan ± nan`: `teac_seed0` (`teac-paper`) stopped after its evaluation at
+# step 44,000, when its critic loss overflowed (notebook 8 replays why). Its other two
+# seeds' returns at step 100,000 are in `results/README.md` (930, from 871 to 989).
 
 # %%
 def summarise(run_dirs):
