@@ -12,9 +12,10 @@
 # # 7. The paper against its published code
 #
 # The authors' code (a trimmed copy of Spinning Up's PyTorch SAC) departs from the paper in
-# ways that change the mathematics (`derivations/published_code.md` lists all five).
-# teac-np's `paper` variant follows the paper exactly; each departure is a config field, and
-# `make_config("published-code")` sets them all:
+# five ways (`derivations/published_code.md`, sections 1-5). The first three change the
+# mathematics. teac-np's `paper` variant follows the paper exactly; each of those three
+# departures is a config field (the third is two: the duals' parameterisation and their
+# optimiser), and `make_config("published-code")` sets all four fields:
 #
 # * `old_logp_source`: `same-action`, log π_θ̂ at the action ã ~ π_θ (Eq. 41, 45, 47), or
 #   `independent-sample`, at a fresh sample â ~ π_θ̂ (published code);
@@ -25,7 +26,7 @@
 # * `dual_optimizer`: `sgd` is the plain step of Eq. 49; `adam` (published code).
 #
 # This notebook shows each departure on **one batch with the same agent weights and the
-# same noise ξ**, then measures the effect on a short Hopper run. Two further departures
+# same noise ξ**, then measures the effect on a short Hopper run. The other two departures
 # do not change the numbers: Spinning Up's critic freeze does nothing (it iterates a spent
 # generator, openai/spinningup #329) and costs only compute; and the published code seeds
 # torch and numpy but not the environment (teac-np's `Trainer` seeds everything from one
@@ -301,7 +302,7 @@ savefig(fig, "07_dual_schemes.png")
 # %% [markdown]
 # ## The measured effect on a short run
 #
-# `paper` (the paper as written) against `published-code` (all four departures), same
+# `paper` (the paper as written) against `published-code` (all four fields switched), same
 # seed, same sizes. One seed of a short run says what the departures do to α, β and the entropy; it
 # cannot say which variant learns Hopper better (that needs the seeds and lengths of
 # notebook 6's committed results).
