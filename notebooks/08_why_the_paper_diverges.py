@@ -97,10 +97,15 @@ savefig(fig, "08_cascade.png")
 #
 # The hypothesis to test was that the *one-sample* log-ratio in Eq. 41 is heavy-tailed:
 # one a' far in π_θ̂'s tail drives y down although the KL itself is small. The trace
-# refutes it as the cause of the spike: at every update of the cascade the largest sampled
-# log-ratio equals the largest exact KL at the same batch to two digits. The policy itself
-# moved that far at one state. In calm updates the sample does carry noise (its largest
-# value is several times the largest exact KL), but that noise stays of order one.
+# refutes it as the cause of the spike. The last line below prints sampled / exact for the
+# updates of the window above whose largest exact KL exceeds 10: at the three updates of the
+# cascade (24,435-24,437) the largest sampled log-ratio equals the largest exact KL in the
+# same batch to three digits, and at 24,438 to 1%; only the aftershocks at 24,440 and
+# 24,441, with KLs of hundreds and tens, differ by 10-50%. The policy itself moved that far
+# at one state. In calm updates the sample does carry noise (its largest value is about 3
+# times the largest exact KL in the median block, about 10 and 20 times at the 90th and
+# 99th percentiles),
+# but there the largest exact KL is itself typically below one nat.
 
 # %%
 calm = blocks["update"] < 24400
@@ -167,7 +172,10 @@ savefig(fig, "08_dual_step.png")
 # seed 0 and of `teac-floor`, the same TEAC with the log-std floored at −5 (blocks of 50
 # updates: the largest critic loss, the smallest log-std, the mean α of each block). The
 # cell below reads them and shows the same collapse (log-std near the −20 clamp, a critic
-# loss far above SAC's worst), α standing still after it, and neither under the floor.
+# loss far above SAC's worst), α standing still after it, and, under the floor, a log-std
+# held at −5 and α moving. The floor does not make the critic as calm as SAC's: its largest
+# critic loss of one update is still far above SAC's worst, but some nineteen orders of
+# magnitude below `teac-dual-adam`'s.
 
 # %%
 teac = read_trace("trace_dualadam_seed0_blocks.csv", FLOOR_REPLAYS)  # teac-dual-adam
