@@ -104,8 +104,7 @@ savefig(fig, "08_cascade.png")
 # 24,441, with KLs of hundreds and tens, differ by 10-50%. The policy itself moved that far
 # at one state. In calm updates the sample does carry noise (its largest value is about 3
 # times the largest exact KL in the median block, about 10 and 20 times at the 90th and
-# 99th percentiles),
-# but there the largest exact KL is itself typically below one nat.
+# 99th percentiles), but there the largest exact KL is itself typically below one nat.
 
 # %%
 calm = blocks["update"] < 24400
