@@ -220,7 +220,9 @@ savefig(fig, "03_lemma1_convergence.png")
 #
 # Eq. 41 replaces the two expectations of Eq. 6-7 by one sample s' ~ p(·|s, a) and one
 # a' ~ π(·|s'). Averaged over many samples, `losses.critic_target` recovers
-# (T^π Q)(s, a) of the tabular backup (here at the fixed point, so it equals Q^π(s, a)).
+# (T^π Q)(s, a) of the tabular backup (here at the fixed point, so it equals Q^π(s, a)) up
+# to the Monte Carlo error: the printed ± is one standard error of the mean, and an unbiased
+# estimate lands within two or three of them of the exact value.
 
 # %%
 s0, a0 = 2, 1
