@@ -1,0 +1,178 @@
+"""Tianshou's SAC on Hopper-v3, the public anchor of 2,613 at step 100k, on this project's axis.
+
+    python scripts/tianshou_anchor.py TIANSHOU_GIT [--ours DIR ...] > results/tianshou_anchor.txt
+
+TIANSHOU_GIT is a clone of github.com/thu-ml/tianshou (its work tree or its git directory).
+The per-seed test returns behind its MuJoCo benchmark's SAC curve on Hopper-v3 are in its
+history only: ``examples/mujoco/benchmark/Hopper-v3/sac/test_rew_10seeds.csv`` at commit
+``beab227d``, the last commit that holds it. They are read from there with ``git show``;
+nothing of Tianshou's is kept in this repository.
+
+Tianshou's off-policy trainer collects its 10,000 uniform random steps before it starts and
+counts its steps from 0 after them, so its step s is environment step s + 10,000 and s
+updates; this project counts every environment step, so its step s is s − 10,000 updates
+on the same schedule (``sac-sb3``, ``sac-tianshou``). Tianshou evaluates every 5,000 of its
+steps, 10 deterministic episodes; this project every 4,000 environment steps, 10 episodes.
+
+It prints: the anchor as published (the mean over its 10 seeds at its step 100k and the
+population standard deviation over seeds, as its plotting tool computes it, beside the
+sample one); the mean curve on both axes around it; and each seed's score on this project's
+axis, the mean of its evaluations at environment steps 80k–100k (Tianshou's 70k–90k) and
+its evaluation at environment step 100k (Tianshou's 90k), compared with each group of runs
+under ``--ours`` (default: ``sac-sb3`` over seeds 0–19 and ``sac-tianshou``) by the same
+statistics as ``teac-np summarize``: Welch's 95% interval, the IQM and mean with their
+stratified-bootstrap intervals, and P(better).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from teac_np.analysis import rl_stats
+from teac_np.analysis.runs import aligned, find_runs, group_runs
+from teac_np.analysis.summarize import welch_interval, window_means
+from teac_np.cli_args import OneLineParser
+
+ROOT = Path(__file__).resolve().parents[1]
+COMMIT = "beab227d14950610f459174670e8be77f788638a"
+CSV = "examples/mujoco/benchmark/Hopper-v3/sac/test_rew_10seeds.csv"
+WARMUP = 10_000  # Tianshou's random steps, not counted on its axis
+WINDOW = (80_000, 100_000)  # environment steps, this project's axis
+AT = 100_000
+OURS = [ROOT / "results" / d for d in (
+    "sac_screen_hopper/label=sac-sb3", "sac_final_hopper/label=sac-sb3",
+    "teac_sac_hopper_seeds10_19/label=sac-sb3", "sac_tianshou_hopper")]
+
+
+class AnchorError(ValueError):
+    """The Tianshou clone or its CSV is not what this script reads."""
+
+
+def read_anchor(git_dir):
+    """``(steps, returns)`` of the CSV at ``COMMIT`` in the clone ``git_dir``."""
+    try:
+        text = subprocess.run(["git", "-C", str(git_dir), "show", f"{COMMIT}:{CSV}"],
+                              capture_output=True, text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError) as exc:
+        why = (getattr(exc, "stderr", "") or str(exc)).strip().splitlines()
+        raise AnchorError(f"{git_dir}: no {CSV} at commit {COMMIT[:8]} (is it a clone of "
+                          f"thu-ml/tianshou?)" + (f": {why[0]}" if why else "")) from exc
+    return parse_anchor(text, f"{git_dir}: {CSV}")
+
+
+def parse_anchor(text, where):
+    """``(steps, returns)``: Tianshou's steps (its axis) and the (seeds, steps) test returns
+    of the CSV ``text`` (``where`` names it in errors)."""
+    rows = list(csv.reader(io.StringIO(text)))
+    header = rows[0] if rows else []
+    seeds = [k for k, name in enumerate(header) if name.startswith("rew:seed_")]
+    if not header or header[0] != "env_step" or len(seeds) != 10:
+        raise AnchorError(f"{where} has columns {header[:3]}, expected env_step and ten "
+                          "rew:seed_* columns")
+    try:
+        table = np.array([[float(r[0])] + [float(r[k]) for k in seeds] for r in rows[1:]])
+    except (ValueError, IndexError) as exc:
+        raise AnchorError(f"{where} has a row that is not numbers: {exc}") from exc
+    if table.size == 0 or not np.isfinite(table).all():
+        raise AnchorError(f"{where} holds no rows or a value that is not finite")
+    return table[:, 0].astype(int), table[:, 1:].T
+
+
+def at(steps, returns, step):
+    """Each seed's return at ``step`` of ``steps``."""
+    where = np.flatnonzero(steps == step)
+    if not len(where):
+        raise AnchorError(f"{CSV} has no evaluation at its step {step:,}")
+    return returns[:, where[0]]
+
+
+def robust(scores):
+    """'mean (min–max); IQM [95% CI]; mean [95% CI]' of one score per seed."""
+    stats = rl_stats.mean_and_iqm(scores)
+    iqm, mean = stats["iqm"], stats["mean"]
+    return (f"{scores.mean():,.0f} ({scores.min():,.0f}–{scores.max():,.0f}); IQM "
+            f"{iqm[0]:,.0f} [{iqm[1]:,.0f}, {iqm[2]:,.0f}]; mean {mean[0]:,.0f} "
+            f"[{mean[1]:,.0f}, {mean[2]:,.0f}]")
+
+
+def versus(ours, theirs):
+    """'diff (Welch low to high); P(better) p [low, high]' of ours against theirs."""
+    diff, low, high = welch_interval(ours, theirs)
+    better = rl_stats.probability_of_improvement(ours, theirs)
+    return (f"{diff:+,.0f} (Welch 95%: {low:+,.0f} to {high:+,.0f}; {len(ours)} vs "
+            f"{len(theirs)} seeds); P(better) {better[0]:.2f} [{better[1]:.2f}, {better[2]:.2f}]")
+
+
+def measures(steps, values):
+    """Each seed's score on this project's axis (environment ``steps``): the window's mean
+    and the evaluations at 100,000 and at 110,000 (Tianshou's published point), those the
+    steps hold."""
+    out = {f"{WINDOW[0]:,}-{WINDOW[1]:,}": window_means(steps, values, WINDOW)}
+    for step in (AT, AT + WARMUP):
+        where = np.flatnonzero(steps == step)
+        if len(where):
+            out[f"at {step:,}"] = values[:, where[0]]
+    return {name: v[np.isfinite(v)] for name, v in out.items() if np.isfinite(v).any()}
+
+
+def on_this_axis(steps, returns):
+    """:func:`measures` of Tianshou's runs, its steps moved to environment steps."""
+    return measures(steps + WARMUP, returns)
+
+
+def print_anchor(steps, returns):
+    """The anchor as published, the curve around it, and its scores on this axis."""
+    published = at(steps, returns, AT)
+    print(f"Tianshou SAC, Hopper-v3, 10 seeds, commit {COMMIT[:8]} of thu-ml/tianshou")
+    print(f"  at its step {AT:,} (environment step {AT + WARMUP:,}): mean {published.mean():,.1f}"
+          f", std over seeds {published.std():,.1f} (population; sample "
+          f"{published.std(ddof=1):,.1f})")
+    print("  per seed: " + ", ".join(f"{v:,.0f}" for v in published))
+    print("  mean over seeds, its step (environment step): " + ", ".join(
+        f"{s:,} ({s + WARMUP:,}) {returns[:, k].mean():,.0f}" for k, s in enumerate(steps)
+        if 70_000 <= s <= 110_000))
+    env_steps = steps + WARMUP
+    inside = env_steps[(env_steps >= WINDOW[0]) & (env_steps <= WINDOW[1])]
+    print("On this project's axis, environment steps (the window's evaluations at "
+          f"{', '.join(f'{s:,}' for s in inside)}):")
+    anchor = on_this_axis(steps, returns)
+    for name, scores in anchor.items():
+        print(f"  {name}: {robust(scores)}")
+        print("    per seed: " + ", ".join(f"{v:,.0f}" for v in scores))
+    return anchor
+
+
+def print_ours(paths, anchor):
+    """Each group of our runs against the anchor's scores on this axis."""
+    for label, runs in group_runs(find_runs(paths), by=["label"]).items():
+        steps, values = aligned(runs, "eval_return_mean")
+        print(f"{label}, {len(runs)} seeds:")
+        for name, ours in measures(steps, values).items():
+            print(f"  {name}: {robust(ours)}")
+            print(f"    minus Tianshou's: {versus(ours, anchor[name])}")
+
+
+def main(argv=None):
+    parser = OneLineParser(prog="python scripts/tianshou_anchor.py",
+                           description=__doc__.splitlines()[0])
+    parser.add_argument("tianshou", type=Path, help="a clone of thu-ml/tianshou")
+    parser.add_argument("--ours", nargs="+", type=Path, default=OURS,
+                        help="run directories to compare, grouped by label")
+    args = parser.parse_args(argv)
+    try:
+        steps, returns = read_anchor(args.tianshou)
+        print_ours(args.ours, print_anchor(steps, returns))
+    except (AnchorError, FileNotFoundError) as exc:
+        print(f"python scripts/tianshou_anchor.py: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
