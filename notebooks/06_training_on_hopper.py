@@ -229,10 +229,9 @@ else:
 # Final returns per variant (mean ± std over seeds at the last evaluation step of any of its
 # runs), the returns at the steps of the paper's Figure 1 where the runs reach them, and
 # the trust-region question over whole runs. A run that stopped early has no value at the
-# later steps (`aligned` puts NaN there), and the mean below is a plain mean, so such a
-# variant prints `nan ± nan`: `teac_seed0` (`teac-paper`) stopped after its evaluation at
-# step 44,000, when its critic loss overflowed (notebook 8 replays why). Its other two
-# seeds' returns at step 100,000 are in `results/README.md` (930, from 871 to 989).
+# later steps (`aligned` puts NaN there), so each mean is over the seeds that reached the
+# step, and the line says how many did: `teac_seed0` (`teac-paper`) stopped after its
+# evaluation at step 44,000, when its critic loss overflowed (notebook 8 replays why).
 
 # %%
 def summarise(run_dirs):
@@ -245,17 +244,24 @@ def summarise(run_dirs):
     return summary
 
 
+def over_seeds(values):
+    """'mean ± std' over the seeds that reached the step, and how many did if not all."""
+    reached = values[np.isfinite(values)]
+    text = f"{reached.mean():.0f} ± {reached.std():.0f}"
+    if reached.size == values.size:
+        return text
+    return f"{text} ({reached.size} of {values.size} seeds)"
+
+
 if committed:
     for variant, (steps_v, returns, kls, config_v) in summarise(committed).items():
         tau_v = config_v.get("tau")
-        final = returns[:, -1]
         print(f"{variant}: {len(returns)} seeds, step {steps_v[-1]:.0f}: "
-              f"return {final.mean():.0f} ± {final.std():.0f}")
+              f"return {over_seeds(returns[:, -1])}")
         for mark in (100_000, 300_000, 1_000_000):
             if steps_v[-1] >= mark:
                 j = int(np.argmin(np.abs(steps_v - mark)))
-                print(f"   at step {steps_v[j]:.0f}: {returns[:, j].mean():.0f} ± "
-                      f"{returns[:, j].std():.0f}")
+                print(f"   at step {steps_v[j]:.0f}: {over_seeds(returns[:, j])}")
         finite = np.isfinite(kls)
         print(f"   exact KL: max {np.nanmax(kls):.2e}; KL ≥ τ = {tau_v} in "
               f"{int(np.sum(kls[finite] >= tau_v))} of {int(finite.sum())} logged blocks")
