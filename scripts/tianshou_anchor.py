@@ -6,7 +6,7 @@ TIANSHOU_GIT is a clone of github.com/thu-ml/tianshou (its work tree or its git 
 The per-seed test returns behind its MuJoCo benchmark's SAC curve on Hopper-v3 are in its
 history only: ``examples/mujoco/benchmark/Hopper-v3/sac/test_rew_10seeds.csv`` at commit
 ``beab227d``, the last commit that holds it. They are read from there with ``git show``;
-nothing of Tianshou's is kept in this repository.
+no file of Tianshou's is copied into this repository, which keeps only what this prints.
 
 Tianshou's off-policy trainer collects its 10,000 uniform random steps before it starts and
 counts its steps from 0 after them, so its step s is environment step s + 10,000 and s
@@ -19,9 +19,10 @@ population standard deviation over seeds, as its plotting tool computes it, besi
 sample one); the mean curve on both axes around it; and each seed's score on this project's
 axis, the mean of its evaluations at environment steps 80k–100k (Tianshou's 70k–90k) and
 its evaluation at environment step 100k (Tianshou's 90k), compared with each group of runs
-under ``--ours`` (default: ``sac-sb3`` over seeds 0–19 and ``sac-tianshou``) by the same
-statistics as ``teac-np summarize``: Welch's 95% interval, the IQM and mean with their
-stratified-bootstrap intervals, and P(better).
+under ``--ours`` (default: ``sac-sb3`` and ``teac-floor-sb3`` over seeds 0–19, and
+``sac-tianshou``) by the same statistics as ``teac-np summarize``: Welch's 95% interval, the
+IQM and mean with their stratified-bootstrap intervals, and P(better). Runs evaluated at
+environment step 110,000 are compared there too, with the published point itself.
 """
 
 from __future__ import annotations
@@ -45,9 +46,11 @@ CSV = "examples/mujoco/benchmark/Hopper-v3/sac/test_rew_10seeds.csv"
 WARMUP = 10_000  # Tianshou's random steps, not counted on its axis
 WINDOW = (80_000, 100_000)  # environment steps, this project's axis
 AT = 100_000
-OURS = [ROOT / "results" / d for d in (
+OURS = [ROOT / "results" / d for d in (  # sac-sb3 and teac-floor-sb3 over seeds 0-19
     "sac_screen_hopper/label=sac-sb3", "sac_final_hopper/label=sac-sb3",
-    "teac_sac_hopper_seeds10_19/label=sac-sb3", "sac_tianshou_hopper")]
+    "teac_sac_hopper_seeds10_19/label=sac-sb3", "teac_sb3_base_hopper/label=teac-floor-sb3",
+    "teac_sac_hopper_seeds10_19/label=teac-floor-sb3", "sac_tianshou_hopper",
+    "sac_tianshou_grid_hopper")]
 
 
 class AnchorError(ValueError):
@@ -162,7 +165,8 @@ def main(argv=None):
     parser = OneLineParser(prog="python scripts/tianshou_anchor.py",
                            description=__doc__.splitlines()[0])
     parser.add_argument("tianshou", type=Path, help="a clone of thu-ml/tianshou")
-    parser.add_argument("--ours", nargs="+", type=Path, default=OURS,
+    parser.add_argument("--ours", nargs="+", type=Path,
+                        default=[d for d in OURS if d.exists()],
                         help="run directories to compare, grouped by label")
     args = parser.parse_args(argv)
     try:
