@@ -163,13 +163,17 @@ if [ -n "$fresh" ]; then
     --versus label=sac-sb3
   table $R/teac_sac_hopper_seeds0_19_binds.md teac-np binds $pooled --by label
 fi
-# the two presets' configurations on Walker2d-v5 and HalfCheetah-v5, seeds 0-4: TEAC's
-# default against SAC on their shared base, each task against its own sac-sb3
-presets=$(with_runs $R/presets_walker_cheetah)
+# the two presets' configurations on Walker2d-v5 and HalfCheetah-v5, seeds 0-9: TEAC's
+# default against SAC on their shared base, each task against its own sac-sb3; and the
+# README's figure, the two presets on the three tasks (Hopper-v5 over seeds 0-19)
+presets=$(with_runs $R/presets_walker_cheetah $R/presets_walker_cheetah_seeds5_9)
 if [ -n "$presets" ]; then
   teac-np plot $presets --by label --out $R/presets_walker_cheetah.png
   table $R/presets_walker_cheetah.md teac-np summarize $presets --by label --versus label=sac-sb3
   table $R/presets_walker_cheetah_binds.md teac-np binds $presets --by label
+  hopper_presets="$sac_sb3 $(with_runs $R/teac_sb3_base_hopper/label=teac-floor-sb3 \
+    $R/teac_sac_hopper_seeds10_19/label=sac-sb3 $R/teac_sac_hopper_seeds10_19/label=teac-floor-sb3)"
+  teac-np plot $hopper_presets $presets --by label --out $R/presets_three_tasks.png
 fi
 # results/hopper's and the divergence study's tables, printed by the same summarize as
 # the others, so that every table has the same columns

@@ -1,12 +1,14 @@
-"""Tianshou's SAC on Hopper-v3, the public anchor of 2,613 at step 100k, on this project's axis.
+"""Tianshou's SAC on Hopper-v3 (the anchor of 2,613 at step 100k), Walker2d-v3 and HalfCheetah-v3
+on this project's axis.
 
-    python scripts/tianshou_anchor.py TIANSHOU_GIT [--ours DIR ...] > results/tianshou_anchor.txt
+    python scripts/tianshou_anchor.py TIANSHOU_GIT > results/tianshou_anchor.txt
+    python scripts/tianshou_anchor.py TIANSHOU_GIT --task Hopper --ours RUN_DIR ...
 
 TIANSHOU_GIT is a clone of github.com/thu-ml/tianshou (its work tree or its git directory).
-The per-seed test returns behind its MuJoCo benchmark's SAC curve on Hopper-v3 are in its
-history only: ``examples/mujoco/benchmark/Hopper-v3/sac/test_rew_10seeds.csv`` at commit
-``beab227d``, the last commit that holds it. They are read from there with ``git show``;
-no file of Tianshou's is copied into this repository, which keeps only what this prints.
+The per-seed test returns behind its MuJoCo benchmark's SAC curves are in its history only:
+``examples/mujoco/benchmark/<task>-v3/sac/test_rew_10seeds.csv`` at commit ``beab227d``, the
+last commit that holds them. They are read from there with ``git show``; no file of
+Tianshou's is copied into this repository, which keeps only what this script prints.
 
 Tianshou's off-policy trainer collects its 10,000 uniform random steps before it starts and
 counts its steps from 0 after them, so its step s is environment step s + 10,000 and s
@@ -14,15 +16,16 @@ updates; this project counts every environment step, so its step s is s − 10,0
 on the same schedule (``sac-sb3``, ``sac-tianshou``). Tianshou evaluates every 5,000 of its
 steps, 10 deterministic episodes; this project every 4,000 environment steps, 10 episodes.
 
-It prints: the anchor as published (the mean over its 10 seeds at its step 100k and the
-population standard deviation over seeds, as its plotting tool computes it, beside the
-sample one); the mean curve on both axes around it; and each seed's score on this project's
-axis, the mean of its evaluations at environment steps 80k–100k (Tianshou's 70k–90k) and
-its evaluation at environment step 100k (Tianshou's 90k), compared with each group of runs
-under ``--ours`` (default: ``sac-sb3`` and ``teac-floor-sb3`` over seeds 0–19, and
-``sac-tianshou``) by the same statistics as ``teac-np summarize``: Welch's 95% interval, the
-IQM and mean with their stratified-bootstrap intervals, and P(better). Runs evaluated at
-environment step 110,000 are compared there too, with the published point itself.
+It prints, per task: the anchor as published (the mean over its 10 seeds at its step 100k
+and the population standard deviation over seeds, as its plotting tool computes it, beside
+the sample one); the mean curve on both axes around it; and each seed's score on this
+project's axis, the mean of its evaluations at environment steps 80k–100k (Tianshou's
+70k–90k) and its evaluation at environment step 100k (Tianshou's 90k), compared with each
+group of runs under ``--ours`` (default: on Hopper ``sac-sb3`` and ``teac-floor-sb3`` over
+seeds 0–19 and ``sac-tianshou``; on the other two the presets' runs) by the statistics of
+``teac-np summarize``: Welch's 95% interval, the IQM and mean with their stratified-bootstrap
+intervals, and P(better). Runs evaluated at environment step 110,000 are compared there
+too, with the published point itself.
 """
 
 from __future__ import annotations
@@ -42,31 +45,37 @@ from teac_np.cli_args import OneLineParser
 
 ROOT = Path(__file__).resolve().parents[1]
 COMMIT = "beab227d14950610f459174670e8be77f788638a"
-CSV = "examples/mujoco/benchmark/Hopper-v3/sac/test_rew_10seeds.csv"
+CSV = "examples/mujoco/benchmark/{task}-v3/sac/test_rew_10seeds.csv"
 WARMUP = 10_000  # Tianshou's random steps, not counted on its axis
 WINDOW = (80_000, 100_000)  # environment steps, this project's axis
 AT = 100_000
-OURS = [ROOT / "results" / d for d in (  # sac-sb3 and teac-floor-sb3 over seeds 0-19
-    "sac_screen_hopper/label=sac-sb3", "sac_final_hopper/label=sac-sb3",
-    "teac_sac_hopper_seeds10_19/label=sac-sb3", "teac_sb3_base_hopper/label=teac-floor-sb3",
-    "teac_sac_hopper_seeds10_19/label=teac-floor-sb3", "sac_tianshou_hopper",
-    "sac_tianshou_grid_hopper")]
+PRESETS = ("presets_walker_cheetah", "presets_walker_cheetah_seeds5_9")
+OURS = {  # per task, this project's runs to compare: sac-sb3 and teac-floor-sb3 first
+    "Hopper": ["sac_screen_hopper/label=sac-sb3", "sac_final_hopper/label=sac-sb3",
+               "teac_sac_hopper_seeds10_19/label=sac-sb3",
+               "teac_sb3_base_hopper/label=teac-floor-sb3",
+               "teac_sac_hopper_seeds10_19/label=teac-floor-sb3", "sac_tianshou_hopper",
+               "sac_tianshou_grid_hopper"],
+    "Walker2d": [f"{d}/env=Walker2d-v5" for d in PRESETS],
+    "HalfCheetah": [f"{d}/env=HalfCheetah-v5" for d in PRESETS],
+}
 
 
 class AnchorError(ValueError):
     """The Tianshou clone or its CSV is not what this script reads."""
 
 
-def read_anchor(git_dir):
-    """``(steps, returns)`` of the CSV at ``COMMIT`` in the clone ``git_dir``."""
+def read_anchor(git_dir, task="Hopper"):
+    """``(steps, returns)`` of the task's CSV at ``COMMIT`` in the clone ``git_dir``."""
+    csv_path = CSV.format(task=task)
     try:
-        text = subprocess.run(["git", "-C", str(git_dir), "show", f"{COMMIT}:{CSV}"],
+        text = subprocess.run(["git", "-C", str(git_dir), "show", f"{COMMIT}:{csv_path}"],
                               capture_output=True, text=True, check=True).stdout
     except (OSError, subprocess.CalledProcessError) as exc:
         why = (getattr(exc, "stderr", "") or str(exc)).strip().splitlines()
-        raise AnchorError(f"{git_dir}: no {CSV} at commit {COMMIT[:8]} (is it a clone of "
+        raise AnchorError(f"{git_dir}: no {csv_path} at commit {COMMIT[:8]} (is it a clone of "
                           f"thu-ml/tianshou?)" + (f": {why[0]}" if why else "")) from exc
-    return parse_anchor(text, f"{git_dir}: {CSV}")
+    return parse_anchor(text, f"{git_dir}: {csv_path}")
 
 
 def parse_anchor(text, where):
@@ -91,7 +100,7 @@ def at(steps, returns, step):
     """Each seed's return at ``step`` of ``steps``."""
     where = np.flatnonzero(steps == step)
     if not len(where):
-        raise AnchorError(f"{CSV} has no evaluation at its step {step:,}")
+        raise AnchorError(f"Tianshou's CSV has no evaluation at its step {step:,}")
     return returns[:, where[0]]
 
 
@@ -129,10 +138,10 @@ def on_this_axis(steps, returns):
     return measures(steps + WARMUP, returns)
 
 
-def print_anchor(steps, returns):
+def print_anchor(task, steps, returns):
     """The anchor as published, the curve around it, and its scores on this axis."""
     published = at(steps, returns, AT)
-    print(f"Tianshou SAC, Hopper-v3, 10 seeds, commit {COMMIT[:8]} of thu-ml/tianshou")
+    print(f"Tianshou SAC, {task}-v3, 10 seeds, commit {COMMIT[:8]} of thu-ml/tianshou")
     print(f"  at its step {AT:,} (environment step {AT + WARMUP:,}): mean {published.mean():,.1f}"
           f", std over seeds {published.std():,.1f} (population; sample "
           f"{published.std(ddof=1):,.1f})")
@@ -165,13 +174,21 @@ def main(argv=None):
     parser = OneLineParser(prog="python scripts/tianshou_anchor.py",
                            description=__doc__.splitlines()[0])
     parser.add_argument("tianshou", type=Path, help="a clone of thu-ml/tianshou")
+    parser.add_argument("--task", choices=sorted(OURS), action="append",
+                        help="a task to compare (repeatable; default all three)")
     parser.add_argument("--ours", nargs="+", type=Path,
-                        default=[d for d in OURS if d.exists()],
-                        help="run directories to compare, grouped by label")
+                        help="run directories to compare, grouped by label (one --task only)")
     args = parser.parse_args(argv)
+    tasks = args.task or list(OURS)
+    if args.ours and len(tasks) != 1:
+        parser.error("--ours: name one --task whose runs these are")
     try:
-        steps, returns = read_anchor(args.tianshou)
-        print_ours(args.ours, print_anchor(steps, returns))
+        for k, task in enumerate(tasks):
+            ours = args.ours or [ROOT / "results" / d for d in OURS[task]
+                                 if (ROOT / "results" / d).exists()]
+            print("" if k == 0 else "\n", end="")
+            anchor = print_anchor(task, *read_anchor(args.tianshou, task))
+            print_ours(ours, anchor)
     except (AnchorError, FileNotFoundError) as exc:
         print(f"python scripts/tianshou_anchor.py: {exc}", file=sys.stderr)
         return 1

@@ -60,8 +60,17 @@ def test_a_malformed_csv_is_one_line_naming_it(text, words):
     assert "clone: t.csv" in message and words in message and "\n" not in message
 
 
-def test_a_directory_that_is_not_tianshous_clone_is_one_line_and_exit_1(tmp_path, capsys):
-    assert anchor.main([str(tmp_path)]) == 1
+def test_ours_needs_one_task(tmp_path, capsys):
+    with pytest.raises(SystemExit) as info:
+        anchor.main([str(tmp_path), "--ours", str(tmp_path)])
+    assert info.value.code == 2
     err = capsys.readouterr().err.strip()
-    assert err.startswith(f"python scripts/tianshou_anchor.py: {tmp_path}: no ")
+    assert "--ours: name one --task" in err and "\n" not in err
+
+
+def test_a_directory_that_is_not_tianshous_clone_is_one_line_and_exit_1(tmp_path, capsys):
+    assert anchor.main([str(tmp_path), "--task", "Hopper"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"python scripts/tianshou_anchor.py: {tmp_path}: no "
+                          "examples/mujoco/benchmark/Hopper-v3/sac/")
     assert "\n" not in err and "Traceback" not in err
