@@ -14,6 +14,7 @@ import shutil
 import numpy as np
 import pytest
 from helpers_train import assert_same_state, run_tiny, tiny_config
+from test_hostile_files import assert_one_line_error, run_cli
 
 from teac_np.training import checkpoint
 from teac_np.training import loop as train
@@ -161,6 +162,30 @@ def test_nan_in_a_parameter_array_is_refused(tmp_path, hopper_run, key):
     checkpoint.save(path, arrays, meta)
     with pytest.raises(CheckpointError, match=f"{key} contains NaN"):
         train.resume(path.parent)
+
+
+@pytest.mark.parametrize("key, written, dtype, command", [
+    ("buffer.obs", "float32", "float64", "train"), ("buffer.rew", "float32", "float64", "train"),
+    ("actor", "float32", "float64", "train"), ("actor", "float32", "float64", "eval"),
+    ("critic_opt.v", "float32", "float64", "eval"), ("n_updates", "int64", "int32", "eval"),
+    ("loop.counters", "int64", "int32", "train"), ("duals", "float64", "float32", "train"),
+])
+def test_a_member_in_another_dtype_than_the_run_writes_is_refused_by_name(
+        tmp_path, hopper_run, key, written, dtype, command):
+    """A float32 run's checkpoint with one member rewritten in float64 (or a counter in
+    int32): not cast, but refused in one line naming the key, from its header alone."""
+    path = _copy_run(hopper_run, tmp_path / "run")
+    arrays, meta = checkpoint.load(path)
+    assert arrays[key].dtype == written
+    arrays[key] = arrays[key].astype(dtype)
+    checkpoint.save(path, arrays, meta)
+    words = f"{key} has dtype {dtype}, expected exactly {written}"
+    with pytest.raises(CheckpointError, match=words):  # before any data is read
+        checkpoint.load(path, Trainer(tiny_config(), tmp_path / "fresh").expected_state())
+    args = (["train", "--resume", path.parent, "--steps", "700", "--no-progress"]
+            if command == "train" else ["eval", path, "--episodes", "1"])
+    code, _, err = run_cli(*args)
+    assert_one_line_error(code, err, str(path), words)
 
 
 @pytest.fixture(scope="module")

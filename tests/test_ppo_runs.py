@@ -146,6 +146,35 @@ def test_ppo_hostile_checkpoint_is_refused_in_one_line(straight, tmp_path, capsy
     assert err.count("\n") == 1 and words in err and "Traceback" not in err, err
 
 
+@pytest.fixture(scope="module")
+def straight32(tmp_path_factory):
+    """A float32 PPO run of two rollouts (512 steps)."""
+    out = tmp_path_factory.mktemp("ppo32") / "straight"
+    config = make_ppo_config(**{**SMALL, "total_steps": 512, "dtype": "float32"})
+    return PPOTrainer(config, out).run(progress=False)
+
+
+@pytest.mark.parametrize("key, written, dtype, command", [
+    ("ppo.params", "float32", "float64", "train"), ("ppo.params", "float32", "float64", "eval"),
+    ("ppo.opt.v", "float32", "float64", "eval"), ("ppo.n_updates", "int64", "int32", "eval"),
+    ("rollout.obs", "float64", "float32", "train"), ("loop.recent", "float64", "float32", "train"),
+    ("loop.counters", "int64", "int32", "train"),
+])
+def test_ppo_a_member_in_another_dtype_than_the_run_writes_is_refused_by_name(
+        straight32, tmp_path, key, written, dtype, command):
+    """As TEAC's (test_checkpoint): one member rewritten in another dtype is not cast but
+    refused in one line naming the key, the float32 parameters given as float64 too."""
+    def edit(arrays, meta):
+        assert arrays[key].dtype == written
+        arrays[key] = arrays[key].astype(dtype)
+    path = _edited(straight32, tmp_path, edit) / "checkpoint.npz"
+    args = (["train", "--resume", path.parent, "--steps", "1000", "--progress", "none"]
+            if command == "train" else ["eval", path, "--episodes", "1"])
+    code, _, err = run_cli(*args)
+    assert_one_line_error(code, err, str(path), f"{key} has dtype {dtype}, expected exactly "
+                                                f"{written}")
+
+
 def _at_step(t, ep_len=None):
     """An edit moving the run to step ``t`` (and its episode to ``ep_len`` steps) with every
     other counter consistent with it: rollouts, rollout position, updates, Adam's steps, the

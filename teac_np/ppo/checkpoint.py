@@ -21,7 +21,7 @@ from teac_np import __version__
 from teac_np.ppo import state_ranges
 from teac_np.ppo.progress import PPO_COLUMNS
 from teac_np.training import checkpoint, rundir
-from teac_np.training.checkpoint import CheckpointError, Upto
+from teac_np.training.checkpoint import CheckpointError, Rows, Upto
 from teac_np.training.envs import (
     env_state,
     restore_env_state,
@@ -81,8 +81,10 @@ def save(trainer):
 
 
 def expected_state(trainer):
+    """What a checkpoint of this run must hold: name -> reference array or ``Rows`` (the
+    recent returns, up to 10), each member of exactly the dtype the run writes."""
     expected = state(trainer)
-    expected["loop.recent"] = (Upto(trainer.recent.maxlen),)
+    expected["loop.recent"] = Rows((Upto(trainer.recent.maxlen),), np.float64)
     return expected
 
 

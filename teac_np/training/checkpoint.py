@@ -10,8 +10,9 @@ its legitimate contents take:
   their declared sizes must add up to no more than the file's size, and, when the caller
   says what it expects, every name must be expected (unknown members are refused unread);
 - each member's ``.npy`` header is parsed alone (numpy's header reader evaluates a literal,
-  bounded to 10,000 characters); an object, structured or unknown dtype is refused, and
-  the shape must be the expected one and must account exactly for the member's size;
+  bounded to 10,000 characters); an object, structured or unknown dtype is refused, the
+  dtype must be exactly the one the run writes (a float64 member in a float32 run is not
+  cast), and the shape must be the expected one and account exactly for the member's size;
 - only then is the data read, into an array of exactly that size, and the zip CRC checked.
 
 Why not ``safetensors``? It gives the same guarantees by construction (no code, no
@@ -36,7 +37,13 @@ from pathlib import Path
 import numpy as np
 from numpy.lib import format as npy
 
-from teac_np.training.checkpoint_checks import CheckpointError, shape_fits, spec_shape
+from teac_np.training.checkpoint_checks import (
+    CheckpointError,
+    check_dtype,
+    shape_fits,
+    spec_shape,
+)
+from teac_np.training.checkpoint_checks import Rows as Rows
 from teac_np.training.checkpoint_checks import Upto as Upto
 from teac_np.training.checkpoint_checks import check_against as check_against
 from teac_np.training.checkpoint_checks import check_range as check_range
@@ -159,11 +166,14 @@ def _header(zf, info, path, key):
     return shape, fortran, dtype, offset
 
 
-def _read_member(zf, member, path, key, expected=None, max_chars=MAX_TEXT_CHARS):
-    """One array, its header checked (dtype, ``expected`` shape, size) before its data."""
+def _read_member(zf, member, path, key, expected=None, max_chars=MAX_TEXT_CHARS, ref=None):
+    """One array, its header checked (``expected`` shape, exactly ``ref``'s dtype if given,
+    size) before its data."""
     info, shape, fortran, dtype, offset = member
     with zf.open(info) as fh:
         fh.read(offset)
+        if ref is not None:
+            check_dtype(dtype, ref, key, path)
         if expected is not None and not shape_fits(shape, expected):
             raise CheckpointError(f"{path}: {key} has shape {shape}, expected "
                                   f"{tuple('N' if s is None else s for s in expected)} "
@@ -239,10 +249,11 @@ def read_meta(path, zf):
 def load(path, zf, expected=None, skip=()):
     """Read a checkpoint: returns ``(arrays, meta)`` or raises :class:`CheckpointError`.
 
-    ``expected`` maps each allowed name to its reference array or shape (a dimension may be
-    ``Upto(n)``); a member it does not name is refused before anything is read, unless its
-    name starts with a prefix in ``skip`` (then it is left unread). Without ``expected``
-    every member is read, each still checked against its own declared size.
+    ``expected`` maps each allowed name to its reference array or :class:`Rows` (a dimension
+    may be ``Upto(n)``); a member it does not name, or whose header declares another shape
+    or dtype, is refused before its data is read, unless its name starts with a prefix in
+    ``skip`` (then it is left unread). Without ``expected`` every member is read, each still
+    checked against its own declared size.
     """
     members = _directory(zf, path, os.path.getsize(path))
     meta = _meta(path, zf, members)
@@ -255,6 +266,7 @@ def load(path, zf, expected=None, skip=()):
                                   "nothing was loaded")
     arrays = {}
     for key in names:
-        shape = None if expected is None else spec_shape(expected[key])
-        arrays[key] = _read_member(zf, members[key], path, key, shape)
+        ref = None if expected is None else expected[key]
+        shape = None if ref is None else spec_shape(ref)
+        arrays[key] = _read_member(zf, members[key], path, key, shape, ref=ref)
     return arrays, meta

@@ -32,9 +32,40 @@ def shape_fits(shape, expected):
                for g, e in zip(shape, expected, strict=True))
 
 
+class Rows:
+    """An expected member given by its shape and dtype rather than by a reference array:
+    ``Rows((Upto(n), 3), np.float32)`` (the replay buffer's filled part)."""
+
+    def __init__(self, shape, dtype):
+        self.shape, self.dtype = tuple(shape), np.dtype(dtype)
+
+    def __repr__(self):
+        return f"Rows({self.shape}, {self.dtype})"
+
+
 def spec_shape(ref):
-    """An expected shape from a reference array, a shape tuple or ``(None, *rest)``."""
-    return ref if isinstance(ref, tuple) else np.shape(ref)
+    """An expected shape from a reference array or a :class:`Rows`."""
+    return ref.shape if isinstance(ref, Rows) else np.shape(ref)
+
+
+def spec_dtype(ref):
+    """The exact dtype a member must have: the reference array's or the :class:`Rows`'."""
+    return ref.dtype if isinstance(ref, Rows) else np.asarray(ref).dtype
+
+
+def check_dtype(dtype, ref, key, path="checkpoint"):
+    """Refuse a member whose dtype is not exactly the one the run writes (text: any length).
+
+    A float64 array in a float32 run, or an int32 counter, is not a cast away from valid: a
+    wider dtype allocates more than the legitimate contents, and either shows the file was
+    written by another run (another ``--dtype``) or by another hand.
+    """
+    want = spec_dtype(ref)
+    if dtype == want or (dtype.kind == want.kind == "U"):
+        return
+    raise CheckpointError(f"{path}: {key} has dtype {dtype}, expected exactly {want}, the "
+                          "dtype this run writes (the file is another run's, e.g. of another "
+                          "--dtype, or was edited)")
 
 
 def _rule(low, high, low_open, high_open, integral):
@@ -90,13 +121,13 @@ def check_range(value, key, path="checkpoint", low=None, high=None, *, low_open=
 
 
 def check_against(arrays, expected, path="checkpoint", nan_at=None):
-    """Check that every expected key is present with the expected shape and a numeric dtype,
-    and that its floats are finite.
+    """Check that every expected key is present with the expected shape and exactly the
+    expected dtype (:func:`check_dtype`), and that its floats are finite.
 
     ``expected`` maps key -> reference array (the live object's state). Arrays whose first
-    axis may differ (the replay buffer's filled part) are given as ``(None, *rest)`` or
-    ``(Upto(n), *rest)`` tuples. ``nan_at`` maps a key to the flat indices where its owner
-    uses NaN as a value ("none yet"); NaN passes there, and inf still does not.
+    axis may differ (the replay buffer's filled part) are given as :class:`Rows`, with a
+    first dimension ``None`` or ``Upto(n)``. ``nan_at`` maps a key to the flat indices where
+    its owner uses NaN as a value ("none yet"); NaN passes there, and inf still does not.
     """
     nan_at = nan_at or {}
     missing = [k for k in expected if k not in arrays]
@@ -110,9 +141,7 @@ def check_against(arrays, expected, path="checkpoint", nan_at=None):
                                   "environment's dimensions or network sizes?)")
         if got.dtype.kind not in "fiub" and not (got.dtype.kind == "U" and got.ndim == 0):
             raise CheckpointError(f"{path}: {key} has unsupported dtype {got.dtype}")
-        if not isinstance(ref, tuple) and got.dtype.kind != np.asarray(ref).dtype.kind:
-            raise CheckpointError(f"{path}: {key} has dtype {got.dtype}, expected "
-                                  f"{np.asarray(ref).dtype}")
+        check_dtype(got.dtype, ref, key, path)
         if got.dtype.kind == "f":
             bad = ~np.isfinite(got).reshape(-1)
             allowed = np.asarray(nan_at.get(key, ()), dtype=np.intp)

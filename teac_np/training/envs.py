@@ -136,7 +136,7 @@ def env_state(env):
     limit = _time_limit(env)
     return {
         "env.sim_state": state,
-        "env.elapsed_steps": np.array(-1 if limit is None else limit._elapsed_steps),
+        "env.elapsed_steps": np.array(-1 if limit is None else limit._elapsed_steps, np.int64),
         "env.rng": np.array(rng_state_json(base.np_random)),
     }
 

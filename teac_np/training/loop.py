@@ -21,7 +21,7 @@ import numpy as np
 from teac_np import __version__
 from teac_np.core.agent import TEACAgent
 from teac_np.training import checkpoint, rundir, state_ranges
-from teac_np.training.checkpoint import Upto
+from teac_np.training.checkpoint import Rows, Upto
 from teac_np.training.config import check_memory
 from teac_np.training.envs import (
     ActionScaler,
@@ -240,11 +240,13 @@ class Trainer:
         self.saved_step = self.t
 
     def expected_state(self):
-        """What a checkpoint of this run must hold: name -> reference array or shape."""
+        """What a checkpoint of this run must hold: name -> reference array or
+        :class:`~teac_np.training.checkpoint.Rows` (shape and exact dtype)."""
         expected = self._state()
         for key in [k for k in expected if k.startswith("buffer.") and k != "buffer.ptr"]:
-            expected[key] = (Upto(self.buffer.capacity), *expected[key].shape[1:])
-        expected["loop.recent"] = (Upto(self.recent.maxlen),)
+            ref = expected[key]
+            expected[key] = Rows((Upto(self.buffer.capacity), *ref.shape[1:]), ref.dtype)
+        expected["loop.recent"] = Rows((Upto(self.recent.maxlen),), np.float64)
         return expected
 
     def load(self, arrays, path="checkpoint", fmt=checkpoint.FORMAT):
