@@ -57,7 +57,7 @@ def test_malformed_generator_state_is_named(run, key, value):
     ("", ["progress.csv has no rows"]),
     ("step,wall_time\n", ["progress.csv has no rows"]),
     ("a,b\n1,2\n", ["progress.csv lacks the column(s) step, eval_return_mean"]),
-    (None, ["progress.csv line 2", "not a number"]),
+    (None, ["progress.csv line 2: 2 fields, but the header names"]),
 ])
 def test_plot_refuses_truncated_or_columnless_progress(run, tmp_path, content, words):
     path = run / "progress.csv"
@@ -65,6 +65,62 @@ def test_plot_refuses_truncated_or_columnless_progress(run, tmp_path, content, w
     path.write_text(header + "\n200,0.5\n" if content is None else content)
     code, _, err = run_cli("plot", run, "--out", tmp_path / "fig.png")
     assert_one_line_error(code, err, *words)
+
+
+def _field(header, row, column, value):
+    """``row`` (a progress.csv line under ``header``) with ``column``'s field ``value``."""
+    fields = row.split(",")
+    fields[header.split(",").index(column)] = value
+    return ",".join(fields)
+
+
+PROGRESS_CASES = {  # name: (the lines after the header, given the header; the words)
+    "huge field": (lambda h, r: [r, "1" * 200_000 + r[3:]], "line 3: field larger than"),
+    "extra field": (lambda h, r: [r, r + ",9"], "line 3: 21 fields, but the header names 20"),
+    "nan step": (lambda h, r: [_field(h, r, "step", "nan")], "column step is 'nan'"),
+    "inf step": (lambda h, r: [_field(h, r, "step", "inf")], "column step is 'inf'"),
+    "negative step": (lambda h, r: [_field(h, r, "step", "-5")], "line 2: step -5"),
+    "repeated step": (lambda h, r: [r, r], "line 3: step 200 is not a whole number >= 0 above"),
+    "huge return": (lambda h, r: [_field(h, r, "eval_return_mean", "1e308")],
+                    "column eval_return_mean is '1e308', not a number within ±1e+100"),
+    "nan return": (lambda h, r: [_field(h, r, "eval_return_mean", "nan")],
+                   "column eval_return_mean is 'nan'"),
+}
+
+
+@pytest.mark.parametrize("command", ["plot", "summarize", "binds"])
+@pytest.mark.parametrize("case", list(PROGRESS_CASES))
+def test_analysis_refuses_a_garbled_progress_csv_in_one_line(run, tmp_path, capsys, command,
+                                                             case):
+    """A field over csv's limit, a row longer than the header, a NaN, inf, negative or
+    repeated step, a return no run reaches: one line naming the file and the line, where a
+    traceback (csv.Error, KeyError, OverflowError) or a table of garbage came before."""
+    path = run / "progress.csv"
+    header, first = path.read_text().splitlines()[:2]
+    lines, words = PROGRESS_CASES[case]
+    path.write_text("\n".join([header, *lines(header, first)]) + "\n")
+    argv = [command, str(run)] + (["--out", str(tmp_path / "fig.png")] if command == "plot"
+                                  else [])
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"{path} " in err and words in err, err
+
+
+def test_analysis_refuses_progress_that_is_not_utf8_or_names_a_column_twice(run, capsys):
+    path = run / "progress.csv"
+    header, first = path.read_text().splitlines()[:2]
+    for data, words in [(f"{header}\n{first}\n".encode() + b"\xff,\x80\n", "not UTF-8 text"),
+                        (f"{header},step\n{first},7\n".encode(), "names 'step' more than once")]:
+        path.write_bytes(data)
+        assert cli.main(["summarize", str(run)]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and str(path) in err and words in err, err
+
+
+def test_summarize_of_progress_without_wall_time_leaves_the_speed_blank(run, capsys):
+    (run / "progress.csv").write_text("step,eval_return_mean\n200,5.0\n")
+    assert cli.main(["summarize", str(run)]) == 0
+    assert "| 5 (5–5) |" in capsys.readouterr().out
 
 
 def test_plot_refuses_malformed_config_and_unwritable_out(run, tmp_path):

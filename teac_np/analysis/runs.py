@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -17,28 +18,84 @@ import numpy as np
 PER_RUN_FIELDS = ("seed", "total_steps", "blas_threads")  # differ between seeds, not setups
 
 
+NEEDED_COLUMNS = ("step", "eval_return_mean")
+MAX_VALUE = 1e100  # no run writes a number beyond it; the tables' statistics overflow there
+
+
 def read_progress(run_dir):
-    """``progress.csv`` of a run as a dict of float arrays, one per column."""
+    """``progress.csv`` of a run as a dict of float arrays, one per column.
+
+    Nothing in the file is trusted: it must be UTF-8 text whose header names each column
+    once, every row as many fields as the header, every field a number within ±10^100 (NaN
+    allowed but in the step and the evaluation return), and its steps whole, at least 0 and
+    increasing. Anything else is a ValueError of one line naming the file and the line.
+    """
     path = Path(run_dir) / "progress.csv"
     if not path.exists():
         raise FileNotFoundError(f"{run_dir} has no progress.csv (no evaluation yet?)")
-    with open(path, newline="") as fh:
-        rows = list(csv.DictReader(fh))
+    header, rows = _csv_rows(path)
+    columns = {key: _column(path, rows, i, key) for i, key in enumerate(header)}
+    _check_steps(path, rows, columns["step"])
+    return columns
+
+
+def _csv_rows(path):
+    """The header and the non-blank rows of a CSV file as ``(line, fields)``, each row of
+    the header's length."""
+    rows, reader = [], None
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            reader = csv.reader(fh)
+            header = next(reader, [])
+            for row in reader:
+                if row and len(row) != len(header):
+                    raise ValueError(f"{path} line {reader.line_num}: {len(row)} fields, but "
+                                     f"the header names {len(header)} columns")
+                rows += [(reader.line_num, row)] if row else []
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path} is not UTF-8 text ({exc.reason})") from None
+    except csv.Error as exc:
+        raise ValueError(f"{path} line {reader.line_num}: {exc}") from None
     if not rows:
         raise ValueError(f"{path} has no rows")
-    needed = ("step", "eval_return_mean")
-    if any(key not in rows[0] for key in needed):
+    _check_header(path, header)
+    return header, rows
+
+
+def _check_header(path, header):
+    """Each column named once, and the columns every reader needs present."""
+    wrong = sorted({k for k in header if header.count(k) > 1 or not k.strip()})
+    if wrong:
+        raise ValueError(f"{path}: the header names {', '.join(map(repr, wrong))} more than "
+                         "once or blank")
+    if any(key not in header for key in NEEDED_COLUMNS):
         raise ValueError(f"{path} lacks the column(s) "
-                         f"{', '.join(k for k in needed if k not in rows[0])}")
-    columns = {}
-    for key in rows[0]:
-        try:
-            columns[key] = np.array([float(r[key]) for r in rows])
-        except (TypeError, ValueError):
-            bad = next(i for i, r in enumerate(rows) if not _is_number(r[key]))
-            raise ValueError(f"{path} line {bad + 2}: column {key} is {rows[bad][key]!r}, not a "
-                             "number (a truncated or edited file?)") from None
-    return columns
+                         f"{', '.join(k for k in NEEDED_COLUMNS if k not in header)}")
+
+
+def _column(path, rows, i, key):
+    """Column ``i`` (``key``) as floats: each a number within ±MAX_VALUE, or NaN outside
+    the needed columns."""
+    values = np.empty(len(rows))
+    for j, (line, row) in enumerate(rows):
+        value = float(row[i]) if _is_number(row[i]) else None
+        nan_ok = key not in NEEDED_COLUMNS and value is not None and math.isnan(value)
+        if not nan_ok and not (value is not None and abs(value) <= MAX_VALUE):
+            raise ValueError(f"{path} line {line}: column {key} is {row[i]!r}, not a number "
+                             f"within ±{MAX_VALUE:g} (a truncated or edited file?)")
+        values[j] = value
+    return values
+
+
+def _check_steps(path, rows, steps):
+    """The steps whole, at least 0 and increasing (one row per evaluation, in order)."""
+    wrong = (steps < 0) | (np.mod(steps, 1) != 0)
+    wrong[1:] |= np.diff(steps) <= 0
+    if wrong.any():
+        j = int(np.argmax(wrong))
+        raise ValueError(f"{path} line {rows[j][0]}: step {steps[j]:g} is not a whole number "
+                         ">= 0 above the step of the row before it (a truncated or edited "
+                         "file?)")
 
 
 def read_config(run_dir):

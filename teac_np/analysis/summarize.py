@@ -124,7 +124,7 @@ def row(label, runs, marks, window=WINDOW, headers=None):
     cells.append(str(stopped_early(runs)))
     cells.append(_duals_cell(runs))
     rates = [prog["step"][-1] / prog["wall_time"][-1] for _, prog, _ in runs
-             if prog["wall_time"][-1] > 0]
+             if "wall_time" in prog and prog["wall_time"][-1] > 0]
     cells.append(describe(rates))
     cells.append(", ".join(f"{s:,}" + (" (going)" if g else "") for s, g in
                            zip(last, going, strict=True)))
