@@ -107,7 +107,7 @@ def group_names(pairs):
 def build_parser(argv=None):
     """The parser; ``argv`` (the command line to parse) only decides which algorithm's
     config flags ``train`` takes (``--algo ppo``: PPO's)."""
-    from teac_np.bench.speed import add_arguments, positive_int
+    from teac_np.bench.speed import add_arguments, positive_int, seed_int
 
     algo = _algo_in(argv)
 
@@ -140,7 +140,8 @@ def build_parser(argv=None):
     ev.add_argument("--episodes", type=positive_int, default=10)
     ev.add_argument("--env", help="environment id, only to confirm one naming a module "
                     "(module:Env-v0); it must match the recorded id")
-    ev.add_argument("--seed", type=int, default=12345, help="seed of the evaluation environment")
+    ev.add_argument("--seed", type=seed_int, default=12345,
+                    help="seed of the evaluation environment (0 .. 2^32 - 1)")
     ev.add_argument("--video", metavar="PATH", help="record the first episode (.mp4 or .gif)")
 
     plot = sub.add_parser("plot", help="learning curves (Figure 1 style) and diagnostics")

@@ -67,6 +67,26 @@ def test_plot_refuses_truncated_or_columnless_progress(run, tmp_path, content, w
     assert_one_line_error(code, err, *words)
 
 
+@pytest.mark.parametrize("argv", [["eval", "CK", "--seed", "-1"], ["eval", "CK", "--seed",
+                                   str(2**64)], ["bench", "--seed", "-1"]])
+def test_a_seed_out_of_range_is_one_line_naming_the_flag(run, capsys, argv):
+    """eval --seed -1 was gymnasium's traceback, bench --seed -1 numpy's message without
+    the flag; both take the seeds the configs take, 0 .. 2^32 - 1."""
+    argv = [str(run / "checkpoint.npz") if a == "CK" else a for a in argv]
+    with pytest.raises(SystemExit) as stop:
+        cli.main(argv)
+    err = capsys.readouterr().err
+    assert stop.value.code == 2 and err.count("\n") == 1, err
+    assert f"argument --seed: must be in 0..4,294,967,295, got {argv[-1]}" in err
+
+
+def test_evaluate_checkpoint_refuses_a_negative_seed_before_reading_the_file(tmp_path):
+    from teac_np.training.evaluate import evaluate_checkpoint
+
+    with pytest.raises(ValueError, match="--seed must be in 0..4,294,967,295, got -1"):
+        evaluate_checkpoint(tmp_path / "none.npz", 1, -1)
+
+
 def _field(header, row, column, value):
     """``row`` (a progress.csv line under ``header``) with ``column``'s field ``value``."""
     fields = row.split(",")

@@ -158,6 +158,7 @@ def run(n, steps, seed=0, peers=True):
 
 
 def main(argv=None):
+    from teac_np.bench import speed
     from teac_np.cli_args import OneLineParser
 
     parser = OneLineParser(prog="python -m teac_np.bench.concurrent",
@@ -165,7 +166,7 @@ def main(argv=None):
                            "teac-np bench --concurrent)")
     parser.add_argument("--worker", action="store_true", required=True)
     parser.add_argument("--steps", type=int, default=2000)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=speed.seed_int, default=0)
     args = parser.parse_args(argv)
     return worker(args.steps, args.seed)
 

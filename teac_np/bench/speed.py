@@ -25,7 +25,7 @@ from teac_np.bench import peers as bench_peers
 from teac_np.bench import ppo_speed as bench_ppo
 from teac_np.cli_args import OneLineParser
 from teac_np.core.agent import TEACAgent
-from teac_np.training.config import make_config
+from teac_np.training.config import SEED_MAX, make_config
 from teac_np.training.envs import ActionScaler
 from teac_np.training.replay import ReplayBuffer
 
@@ -274,14 +274,28 @@ def run_bench(args):
     return 0
 
 
-def positive_int(text):
-    """An argparse type: an integer >= 1."""
+def _int(text):
+    """``int(text)``, or argparse's "invalid int value" error."""
     try:
-        value = int(text)
+        return int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"invalid int value: {text!r}") from None
+
+
+def positive_int(text):
+    """An argparse type: an integer >= 1."""
+    value = _int(text)
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def seed_int(text):
+    """An argparse type: a seed in 0 .. 2^32 − 1, the seeds every algorithm here takes
+    (numpy's and gymnasium's seeding refuse a negative one with a traceback)."""
+    value = _int(text)
+    if not 0 <= value <= SEED_MAX:
+        raise argparse.ArgumentTypeError(f"must be in 0..{SEED_MAX:,}, got {value}")
     return value
 
 
@@ -293,7 +307,7 @@ def add_arguments(parser):
                         help="BLAS threads (torch threads for SB3, XLA threads for SBX)")
     parser.add_argument("--peers", action=argparse.BooleanOptionalAction, default=True,
                         help="also time SB3 SAC and SBX SAC in subprocesses")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=seed_int, default=0)
     parser.add_argument("--ppo", action=argparse.BooleanOptionalAction, default=True,
                         help="also time our PPO against SB3's PPO (Hopper-v5, 2,048-step "
                         "rollouts and their updates)")

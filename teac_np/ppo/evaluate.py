@@ -40,7 +40,7 @@ def load_agent(path, env=None):
 
 def evaluate_checkpoint(path, episodes=10, seed=12345, video=None, env_id=None):
     """Returns ``(mean, std, returns, note)`` as ``training.evaluate.evaluate_checkpoint``."""
-    check_eval_args(episodes, video)
+    check_eval_args(episodes, video, seed)
     agent, config = load_agent(path, env_id)
     try:
         return evaluate_loaded(path, agent, config, episodes, seed, video)

@@ -10,7 +10,7 @@ import numpy as np
 
 from teac_np.core.agent import TEACAgent
 from teac_np.training import checkpoint, state_ranges
-from teac_np.training.config import check_memory
+from teac_np.training.config import SEED_MAX, check_memory
 from teac_np.training.envs import ActionScaler, EnvError, make_env, trusted_env_id
 
 # Checkpoint members an evaluation does not need: allowed in the file, never read.
@@ -125,10 +125,13 @@ def _render_env(env_id, max_steps):
                          "MUJOCO_GL to egl or osmesa.") from exc
 
 
-def check_eval_args(episodes, video):
-    """Refuse, before any file is read, an episode count or a video path that cannot work."""
+def check_eval_args(episodes, video, seed=None):
+    """Refuse, before any file is read, an episode count, a seed or a video path that cannot
+    work."""
     if type(episodes) is not int or episodes < 1:
         raise ValueError(f"--episodes must be at least 1, got {episodes!r}")
+    if seed is not None and not (type(seed) is int and 0 <= seed <= SEED_MAX):
+        raise ValueError(f"--seed must be in 0..{SEED_MAX:,}, got {seed!r}")
     if video:
         check_video_path(video)
 
@@ -155,7 +158,7 @@ def evaluate_loaded(path, agent, config, episodes, seed, video):
 
 def evaluate_checkpoint(path, episodes=10, seed=12345, video=None, env_id=None):
     """Returns ``(mean, std, returns, note)``; ``note`` says what happened to the video."""
-    check_eval_args(episodes, video)
+    check_eval_args(episodes, video, seed)
     agent, config = load_agent(path, env_id)
     try:
         return evaluate_loaded(path, agent, config, episodes, seed, video)
