@@ -151,6 +151,26 @@ def test_plot_refuses_malformed_config_and_unwritable_out(run, tmp_path):
     assert_one_line_error(code, err, "config.json", "not readable JSON")
 
 
+@pytest.mark.parametrize("argv, words", [
+    (["plot", "RUN", "--out", "OUT/fig.txt"], "--out OUT/fig.txt: unknown figure format '.txt'"),
+    (["plot", "RUN", "--out", "OUT/fig"], "--out OUT/fig: unknown figure format '(none)'"),
+    (["plot", "RUN", "--out", "OUT/f.png", "--diagnostics-out", "OUT/d.txt"],
+     "--diagnostics-out OUT/d.txt: unknown figure format"),
+    (["binds", "RUN", "--plot", "OUT/fig.txt"], "--plot OUT/fig.txt: unknown figure format"),
+    (["binds", "RUN", "--plot", "OUT/nodir/fig.png"], "--plot: cannot write OUT/nodir/fig.png"),
+])
+def test_a_figure_path_matplotlib_cannot_write_names_its_flag(run, tmp_path, capsys, argv,
+                                                              words):
+    """matplotlib's "Format 'txt' is not supported", after the figure was drawn, named
+    neither the flag nor the file; a path without a suffix was written as PATH.png."""
+    def fill(text):
+        return text.replace("RUN", str(run)).replace("OUT", str(tmp_path))
+    assert cli.main([fill(a) for a in argv]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and fill(words) in err, err
+    assert not list(tmp_path.glob("fig*"))
+
+
 def test_ctrl_c_during_start_up_is_one_line(monkeypatch, capsys, tmp_path):
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt

@@ -146,7 +146,7 @@ def plot_binds(paths, out, by=None, names=None):
 
     from teac_np.analysis.plotting import band, check_writable, curve_label
 
-    check_writable(out)
+    check_writable(out, "--plot")
     groups = group_runs(find_runs(paths), by, names)
     fig, axes = plt.subplots(2, 2, figsize=(11, 7.5))
     (ax_frac, ax_alpha), (ax_kl, ax_ret) = axes

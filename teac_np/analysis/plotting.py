@@ -42,12 +42,20 @@ def band(ax, steps, values, label, color=None, scale="linear"):
     return line
 
 
-def check_writable(path):
-    """A one-line ValueError unless a figure can be written at ``path``."""
+def check_writable(path, flag="--out"):
+    """A one-line ValueError naming ``flag`` unless a figure can be written at ``path``: its
+    suffix a format matplotlib writes (checked before any run is read, not after the figure
+    is drawn), in a writable directory."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
     path = Path(path)
+    formats = FigureCanvasBase.get_supported_filetypes()
+    if path.suffix.lower().lstrip(".") not in formats:
+        raise ValueError(f"{flag} {path}: unknown figure format {path.suffix or '(none)'!r}; "
+                         f"use one of {', '.join('.' + f for f in sorted(formats))}")
     if path.is_dir() or not path.parent.is_dir() or not os.access(path.parent, os.W_OK):
-        raise ValueError(f"cannot write {path}: it is a directory, or {path.parent} is not a "
-                         "writable directory")
+        raise ValueError(f"{flag}: cannot write {path}: it is a directory, or {path.parent} is "
+                         "not a writable directory")
 
 
 def numeric_values(groups, by):
@@ -113,8 +121,8 @@ def plot_runs(run_dirs, out, diagnostics_out=None, by=None, names=None):
 
     out = Path(out)
     diagnostics_out = Path(diagnostics_out or out.with_name(out.stem + "_diagnostics.png"))
-    for path in (out, diagnostics_out):
-        check_writable(path)
+    for path, flag in ((out, "--out"), (diagnostics_out, "--diagnostics-out")):
+        check_writable(path, flag)
     groups = group_runs(run_dirs, by, names)
     env = ", ".join(dict.fromkeys(runs[0][2].get("env", "") for runs in groups.values()))
 
