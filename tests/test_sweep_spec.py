@@ -71,6 +71,21 @@ def test_each_spec_error_names_the_field(spec, message):
         expand(spec, "spec.toml")
 
 
+def test_a_grid_of_more_runs_than_a_sweep_holds_is_refused_before_any_config(monkeypatch):
+    """Six lists of ten values (a few lines) made 10^6 configs: teac-np sweep was still
+    building them a minute later. The product is refused first, and no config is built."""
+    import teac_np.training.sweep_spec as sweep_spec
+
+    built = []
+    monkeypatch.setattr(sweep_spec, "_config", lambda *a: built.append(a))
+    grid = {name: [0.001 * (i + 1) for i in range(10)]
+            for name in ("tau", "lr_actor", "lr_critic", "kappa", "lr_alpha")}
+    with pytest.raises(SpecError, match=r"spec.toml: the grid and zip groups make 1,000,000 "
+                                        r"runs \(10 seed × 10 tau × .*\), more than 10,000"):
+        expand({**BASE, "grid": {"seed": list(range(10)), **grid}}, "spec.toml")
+    assert built == []
+
+
 def test_a_bad_toml_file_is_one_line_naming_the_file(tmp_path):
     path = tmp_path / "bad.toml"
     path.write_text("[base\nenv = 1\n")

@@ -41,6 +41,7 @@ from teac_np.training.peer_config import is_peer, make_peer_config
 from teac_np.training.ppo_config import config_class, make_ppo_config
 
 SECTIONS = ("base", "grid", "zip", "variants")
+MAX_RUNS = 10_000  # the largest committed spec has 35; a product beyond this is not a sweep
 _SAFE = re.compile(r"^[A-Za-z0-9._+-]+$")
 
 
@@ -138,6 +139,7 @@ def expand(spec, where="spec"):
         labels += "label" in group
     if labels > 1:
         raise SpecError(f"{where}: only one [[zip]] group may have a label")
+    _check_size(where, axes)
     names = [key for keys, _, _ in axes for key in keys]
     repeated = {n for n in names if names.count(n) > 1} | (set(names) & set(base))
     if repeated:
@@ -147,6 +149,16 @@ def expand(spec, where="spec"):
                         f"algo {base['algo']!r} has none")
     per_variant = _variants(where, spec.get("variants", {}), types, set(names) | set(base))
     return _runs(where, base, axes, per_variant)
+
+
+def _check_size(where, axes):
+    """Refuse, before any run's config is built, a product of more than MAX_RUNS runs: a
+    few lines of lists would otherwise expand to millions of configs (time and memory)."""
+    n = math.prod(len(rows) for _, rows, _ in axes)
+    if n > MAX_RUNS:
+        sizes = " × ".join(f"{len(rows)} {'/'.join(keys)}" for keys, rows, _ in axes)
+        raise SpecError(f"{where}: the grid and zip groups make {n:,} runs ({sizes}), more "
+                        f"than {MAX_RUNS:,}; split the sweep")
 
 
 def _variants(where, table, types, taken):
