@@ -136,3 +136,20 @@ def test_another_spec_in_the_same_directory_is_refused(tmp_path):
     other = write_spec(tmp_path, steps=300, extra='[grid]\nseed = [5]\n')
     done = cli("sweep", other, "--out", out)
     assert done.returncode == 2 and "was made from another spec" in done.stderr
+
+
+@pytest.mark.parametrize("entry", ["finished", None, [1]])
+def test_a_sweep_record_whose_run_entry_is_not_a_table_is_one_line(tmp_path, entry):
+    """A sweep.json run entry of a string, null or list was an AttributeError traceback."""
+    from teac_np.training.sweep import Sweep
+
+    spec, out = write_spec(tmp_path, steps=300), tmp_path / "sw"
+    record = Sweep.open(spec, out).record
+    name = sorted(record["runs"])[0]
+    record["runs"][name] = entry
+    out.mkdir()
+    (out / "sweep.json").write_text(json.dumps(record))
+    done = cli("sweep", spec, "--out", out)
+    assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
+    assert f"sweep.json: run {name}'s entry is not a table" in done.stderr
+    assert run_dirs(out) == []  # nothing ran

@@ -103,6 +103,8 @@ def _merge_record(path, fresh):
         raise SweepError(f"{path} was made from another spec (run {extra} is in one and not "
                          "the other); use another --out")
     for name, entry in fresh["runs"].items():
+        if not isinstance(runs[name], dict):
+            raise SweepError(f"{path}: run {name}'s entry is not a table ({runs[name]!r:.60})")
         if runs[name].get("config") != entry["config"]:
             raise SweepError(f"{path}: run {name} has another config in this spec; use "
                              "another --out")
