@@ -171,6 +171,31 @@ def test_a_figure_path_matplotlib_cannot_write_names_its_flag(run, tmp_path, cap
     assert not list(tmp_path.glob("fig*"))
 
 
+@pytest.mark.parametrize("command, field, value, words", [
+    ("plot", "env", None, "config.env = None is not a string"),
+    ("summarize", "env", [1], "config.env = [1] is not a string"),
+    ("summarize", "total_steps", "x", "config.total_steps = 'x' is not a whole number > 0"),
+    ("summarize", "total_steps", None, "config.total_steps = None is not a whole number"),
+    ("summarize", "eval_every", {}, "config.eval_every = {} is not a whole number > 0"),
+    ("binds", "variant", -5, "config.variant = -5 is not a string"),
+    ("plot", "tau", {}, "config.tau = {} is not a string, finite number, bool, null or a "
+                        "list of those"),
+])
+def test_analysis_refuses_a_config_json_value_of_the_wrong_type_in_one_line(
+        run, tmp_path, capsys, command, field, value, words):
+    """Each was a traceback (TypeError, numpy's _UFuncNoLoopError) from deep in the tables
+    or the figure; now one line naming the file and the field, before anything is drawn."""
+    path = run / "config.json"
+    data = json.loads(path.read_text())
+    data["config"][field] = value
+    path.write_text(json.dumps(data))
+    argv = [command, str(run)] + (["--out", str(tmp_path / "f.png")] if command == "plot"
+                                  else [])
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"{path}: {words}" in err, err
+
+
 def test_ctrl_c_during_start_up_is_one_line(monkeypatch, capsys, tmp_path):
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt

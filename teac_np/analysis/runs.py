@@ -109,7 +109,37 @@ def read_config(run_dir):
         raise ValueError(f"{path} is not readable JSON: {exc}") from exc
     if not isinstance(data, dict) or not isinstance(data.get("config"), dict):
         raise ValueError(f"{path} has no \"config\" object")
+    for key, value in data["config"].items():
+        _check_config_value(path, key, value)
     return data["config"]
+
+
+# The fields the tables and figures read by name, and their types (a whole count > 0).
+CONFIG_TYPES = {"env": str, "variant": str, "peer": str, "algo": str, "total_steps": int,
+                "eval_every": int, "seed": int}
+
+
+def _check_config_value(path, key, value):
+    """A config value the tables can group and label by: a string, a finite number, a
+    bool, null, or a list of those (``hidden``); the fields of CONFIG_TYPES of their type."""
+    kind = CONFIG_TYPES.get(key)
+    if kind is int:
+        ok = type(value) is int and (value >= 0 if key == "seed" else value > 0)
+    elif kind is str:
+        ok = isinstance(value, str)
+    else:
+        ok = _scalar(value) or (isinstance(value, list) and all(map(_scalar, value)))
+    if not ok:
+        want = {int: "a whole number" + (" >= 0" if key == "seed" else " > 0"),
+                str: "a string"}.get(kind, "a string, finite number, bool, null or a list "
+                                           "of those")
+        raise ValueError(f"{path}: config.{key} = {value!r:.80} is not {want}")
+
+
+def _scalar(value):
+    if isinstance(value, float):
+        return math.isfinite(value)
+    return value is None or isinstance(value, str | int | bool)
 
 
 def _is_number(text):
