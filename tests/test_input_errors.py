@@ -8,6 +8,7 @@ from __future__ import annotations
 import importlib
 import json
 import os
+import re
 
 import numpy as np
 import pytest
@@ -34,6 +35,33 @@ def test_updates_per_step_below_one_per_block_is_refused():
     code, _, err = run_cli("train", "--out", "unused", *TINY_PENDULUM, "--updates-per-step",
                            "0.001")
     assert_one_line_error(code, err, "updates_per_step", "update_every")
+
+
+@pytest.mark.parametrize("field, value, words", [
+    ("updates_per_step", 1e300, "updates_per_step must be at most 1,000, got 1e+300"),
+    ("max_episode_steps", 2**70, "max_episode_steps must be at most 1,000,000,000,000"),
+    ("update_after", 10**13, "update_after must be at most 1,000,000,000,000"),
+    ("start_steps", 10**13, "start_steps must be at most 1,000,000,000,000"),
+])
+def test_a_count_no_run_reaches_is_refused_on_the_command_line_and_in_a_file(
+        run, capsys, field, value, words):
+    """--updates-per-step 1e300 made a block of 10^300 updates (train hung), and a
+    checkpoint recording max_episode_steps = 2^70 made eval of Pendulum-v1 (no terminal
+    state) run one endless episode: each is now held to a bound, like total_steps."""
+    from teac_np.training.config import make_config
+    from teac_np.training.evaluate import load_agent
+
+    with pytest.raises(ValueError, match=re.escape(words)):
+        make_config("teac", **{field: value})
+    path = run / "checkpoint.npz"
+    arrays, meta = checkpoint.load(path)
+    meta["config"][field] = value
+    checkpoint.save(path, arrays, meta)
+    with pytest.raises(checkpoint.CheckpointError, match=re.escape(f"invalid config: {words}")):
+        load_agent(path)
+    assert cli.main(["eval", str(path), "--episodes", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and words in err, err
 
 
 def test_bench_steps_zero_is_refused():

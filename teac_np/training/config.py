@@ -216,7 +216,9 @@ def _positive(config, *names):
 # a config read from a file is checked against them before anything is allocated.
 LIMITS = {"buffer_size": 10_000_000, "batch_size": 100_000, "eval_episodes": 100_000,
           "blas_threads": 256, "old_policy_refresh": 10**9, "total_steps": 10**12,
-          "update_every": 10**7, "eval_every": 10**12}
+          "update_every": 10**7, "eval_every": 10**12, "start_steps": 10**12,
+          "update_after": 10**12, "max_episode_steps": 10**12,
+          "updates_per_step": 1000}  # 50 times REDQ's update-to-data ratio of 20
 MAX_WIDTH, MAX_LAYERS = 8192, 16
 
 
@@ -244,7 +246,7 @@ def check_types(config):
 
 def _check_bounds(config):
     for name, bound in LIMITS.items():
-        if getattr(config, name) > bound:
+        if getattr(config, name) is not None and getattr(config, name) > bound:
             raise ValueError(f"{name} must be at most {bound:,}, got {getattr(config, name)!r}")
     if len(config.hidden) > MAX_LAYERS or any(h > MAX_WIDTH for h in config.hidden):
         raise ValueError(f"hidden must be at most {MAX_LAYERS} layers of at most {MAX_WIDTH} "

@@ -115,7 +115,7 @@ class PPOConfig:
 
 LIMITS = {"n_steps": 1_000_000, "n_epochs": 10_000, "n_minibatches": 1_000_000,
           "total_steps": 10**12, "eval_every": 10**12, "eval_episodes": 100_000,
-          "blas_threads": 256}
+          "blas_threads": 256, "max_episode_steps": 10**12}
 MAX_WIDTH, MAX_LAYERS = 8192, 16
 # |log-std| of the policy, at initialisation and in every saved state (σ = e^±20; TEAC's
 # log-std layer clamps at −20 too): the loop stops a run whose update leaves it.
@@ -164,7 +164,7 @@ def _check_numbers(config):
     if config.max_episode_steps is not None and config.max_episode_steps <= 0:
         raise ValueError(f"max_episode_steps must be > 0, got {config.max_episode_steps}")
     for name, bound in LIMITS.items():
-        if getattr(config, name) > bound:
+        if getattr(config, name) is not None and getattr(config, name) > bound:
             raise ValueError(f"{name} must be at most {bound:,}, got {getattr(config, name)!r}")
 
 
