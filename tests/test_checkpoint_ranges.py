@@ -160,6 +160,7 @@ RESUME_CASES = [  # (edit, the words of the message); the run is at step 600, 45
                                                           "KeyError: 'bit_generator'"),
     (info(interval_updates=1e9), "last_info.interval_updates = 1000000000.0"),
     (info(interval_updates=0.5), "last_info.interval_updates = 0.5"),
+    (info(interval_updates=True), "last_info.interval_updates = True is not a number"),
     (info(interval_kl_over_tau=0.5), "last_info.interval_kl_over_tau = 0.5"),
     (info(interval_kl_over_tau=1.0), "last_info.interval_kl_over_tau = 1.0 is out of range: "
                                      "must be 0 (a count of the updates counted"),

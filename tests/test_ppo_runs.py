@@ -269,14 +269,19 @@ LAST_INFO_CASES = [  # the straight run's last_info after its 6th update, one va
     (_info(entropy=float("nan")), "last_info.entropy = nan"),
     (_info(surprise=1.0), "last_info has unknown keys surprise"),
     (_info(epoch_kl=None), "last_info has no epoch_kl after 6 updates"),
-    (lambda arrays, meta: meta["last_info"].update(policy_loss="x"), "malformed last_info"),
+    (lambda arrays, meta: meta["last_info"].update(policy_loss="x"),
+     "last_info.policy_loss = 'x' is not a number"),
+    (_info(clip_fraction=True), "last_info.clip_fraction = True is not a number"),
+    (lambda arrays, meta: meta.update(last_info=[["loss", 1.0]]),
+     "malformed last_info metadata: [['loss', 1.0]] is not an object"),
 ]
 
 
 @pytest.mark.parametrize("edit, words", LAST_INFO_CASES,
                          ids=["value-loss", "approx-kl", "grad-norm", "clip-fraction",
                               "explained-variance", "lr", "log-std-mean", "loss-inf",
-                              "entropy-nan", "unknown-key", "missing-key", "malformed"])
+                              "entropy-nan", "unknown-key", "missing-key", "malformed",
+                              "bool", "pairs"])
 def test_ppo_last_info_is_range_checked_on_resume(straight, tmp_path, capsys, edit, words):
     run = _edited(straight, tmp_path, edit)
     code = cli.main(["train", "--resume", str(run), "--steps", "2000", "--progress", "none"])

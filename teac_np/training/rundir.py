@@ -145,10 +145,14 @@ def last_info(meta, path, arrays=None, config=None):
     evaluation (``progress.INTERVAL_KEYS``), recorded in the metadata, as floats; given the
     checkpoint's (checked) ``arrays`` and the run's ``config``, each in its valid range
     (``state_ranges.check_last_info``)."""
-    try:
-        info = {str(k): float(v) for k, v in dict(meta.get("last_info", {})).items()}
-    except (TypeError, ValueError) as exc:
-        raise CheckpointError(f"{path} has malformed last_info metadata: {exc}") from exc
+    raw = meta.get("last_info", {})
+    if not isinstance(raw, dict):
+        raise CheckpointError(f"{path} has malformed last_info metadata: {raw!r:.60} is not "
+                              "an object")
+    for key, value in raw.items():
+        if type(value) not in (int, float):  # a JSON true is not a count or a loss
+            raise CheckpointError(f"{path}: last_info.{key} = {value!r:.60} is not a number")
+    info = {str(k): float(v) for k, v in raw.items()}
     if arrays is not None:
         state_ranges.check_last_info(info, arrays, config, path)
     return info
