@@ -8,6 +8,7 @@ from __future__ import annotations
 import importlib
 import json
 import os
+import re
 
 import numpy as np
 import pytest
@@ -36,6 +37,33 @@ def test_updates_per_step_below_one_per_block_is_refused():
     assert_one_line_error(code, err, "updates_per_step", "update_every")
 
 
+@pytest.mark.parametrize("field, value, words", [
+    ("updates_per_step", 1e300, "updates_per_step must be at most 1,000, got 1e+300"),
+    ("max_episode_steps", 2**70, "max_episode_steps must be at most 1,000,000,000,000"),
+    ("update_after", 10**13, "update_after must be at most 1,000,000,000,000"),
+    ("start_steps", 10**13, "start_steps must be at most 1,000,000,000,000"),
+])
+def test_a_count_no_run_reaches_is_refused_on_the_command_line_and_in_a_file(
+        run, capsys, field, value, words):
+    """--updates-per-step 1e300 made a block of 10^300 updates (train hung), and a
+    checkpoint recording max_episode_steps = 2^70 made eval of Pendulum-v1 (no terminal
+    state) run one endless episode: each is now held to a bound, like total_steps."""
+    from teac_np.training.config import make_config
+    from teac_np.training.evaluate import load_agent
+
+    with pytest.raises(ValueError, match=re.escape(words)):
+        make_config("teac", **{field: value})
+    path = run / "checkpoint.npz"
+    arrays, meta = checkpoint.load(path)
+    meta["config"][field] = value
+    checkpoint.save(path, arrays, meta)
+    with pytest.raises(checkpoint.CheckpointError, match=re.escape(f"invalid config: {words}")):
+        load_agent(path)
+    assert cli.main(["eval", str(path), "--episodes", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and words in err, err
+
+
 def test_bench_steps_zero_is_refused():
     code, _, err = run_cli("bench", "--steps", "0", "--no-peers")
     assert code == 2 and "--steps: must be at least 1" in err and "Traceback" not in err
@@ -57,7 +85,7 @@ def test_malformed_generator_state_is_named(run, key, value):
     ("", ["progress.csv has no rows"]),
     ("step,wall_time\n", ["progress.csv has no rows"]),
     ("a,b\n1,2\n", ["progress.csv lacks the column(s) step, eval_return_mean"]),
-    (None, ["progress.csv line 2", "not a number"]),
+    (None, ["progress.csv line 2: 2 fields, but the header names"]),
 ])
 def test_plot_refuses_truncated_or_columnless_progress(run, tmp_path, content, words):
     path = run / "progress.csv"
@@ -67,12 +95,133 @@ def test_plot_refuses_truncated_or_columnless_progress(run, tmp_path, content, w
     assert_one_line_error(code, err, *words)
 
 
+@pytest.mark.parametrize("argv", [["eval", "CK", "--seed", "-1"], ["eval", "CK", "--seed",
+                                   str(2**64)], ["bench", "--seed", "-1"]])
+def test_a_seed_out_of_range_is_one_line_naming_the_flag(run, capsys, argv):
+    """eval --seed -1 was gymnasium's traceback, bench --seed -1 numpy's message without
+    the flag; both take the seeds the configs take, 0 .. 2^32 - 1."""
+    argv = [str(run / "checkpoint.npz") if a == "CK" else a for a in argv]
+    with pytest.raises(SystemExit) as stop:
+        cli.main(argv)
+    err = capsys.readouterr().err
+    assert stop.value.code == 2 and err.count("\n") == 1, err
+    assert f"argument --seed: must be in 0..4,294,967,295, got {argv[-1]}" in err
+
+
+def test_evaluate_checkpoint_refuses_a_negative_seed_before_reading_the_file(tmp_path):
+    from teac_np.training.evaluate import evaluate_checkpoint
+
+    with pytest.raises(ValueError, match="--seed must be in 0..4,294,967,295, got -1"):
+        evaluate_checkpoint(tmp_path / "none.npz", 1, -1)
+
+
+def _field(header, row, column, value):
+    """``row`` (a progress.csv line under ``header``) with ``column``'s field ``value``."""
+    fields = row.split(",")
+    fields[header.split(",").index(column)] = value
+    return ",".join(fields)
+
+
+PROGRESS_CASES = {  # name: (the lines after the header, given the header; the words)
+    "huge field": (lambda h, r: [r, "1" * 200_000 + r[3:]], "line 3: field larger than"),
+    "extra field": (lambda h, r: [r, r + ",9"], "line 3: 21 fields, but the header names 20"),
+    "nan step": (lambda h, r: [_field(h, r, "step", "nan")], "column step is 'nan'"),
+    "inf step": (lambda h, r: [_field(h, r, "step", "inf")], "column step is 'inf'"),
+    "negative step": (lambda h, r: [_field(h, r, "step", "-5")], "line 2: step -5"),
+    "repeated step": (lambda h, r: [r, r], "line 3: step 200 is not a whole number >= 0 above"),
+    "huge return": (lambda h, r: [_field(h, r, "eval_return_mean", "1e308")],
+                    "column eval_return_mean is '1e308', not a number within ±1e+100"),
+    "nan return": (lambda h, r: [_field(h, r, "eval_return_mean", "nan")],
+                   "column eval_return_mean is 'nan'"),
+}
+
+
+@pytest.mark.parametrize("command", ["plot", "summarize", "binds"])
+@pytest.mark.parametrize("case", list(PROGRESS_CASES))
+def test_analysis_refuses_a_garbled_progress_csv_in_one_line(run, tmp_path, capsys, command,
+                                                             case):
+    """A field over csv's limit, a row longer than the header, a NaN, inf, negative or
+    repeated step, a return no run reaches: one line naming the file and the line, where a
+    traceback (csv.Error, KeyError, OverflowError) or a table of garbage came before."""
+    path = run / "progress.csv"
+    header, first = path.read_text().splitlines()[:2]
+    lines, words = PROGRESS_CASES[case]
+    path.write_text("\n".join([header, *lines(header, first)]) + "\n")
+    argv = [command, str(run)] + (["--out", str(tmp_path / "fig.png")] if command == "plot"
+                                  else [])
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"{path} " in err and words in err, err
+
+
+def test_analysis_refuses_progress_that_is_not_utf8_or_names_a_column_twice(run, capsys):
+    path = run / "progress.csv"
+    header, first = path.read_text().splitlines()[:2]
+    for data, words in [(f"{header}\n{first}\n".encode() + b"\xff,\x80\n", "not UTF-8 text"),
+                        (f"{header},step\n{first},7\n".encode(), "names 'step' more than once")]:
+        path.write_bytes(data)
+        assert cli.main(["summarize", str(run)]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and str(path) in err and words in err, err
+
+
+def test_summarize_of_progress_without_wall_time_leaves_the_speed_blank(run, capsys):
+    (run / "progress.csv").write_text("step,eval_return_mean\n200,5.0\n")
+    assert cli.main(["summarize", str(run)]) == 0
+    assert "| 5 (5–5) |" in capsys.readouterr().out
+
+
 def test_plot_refuses_malformed_config_and_unwritable_out(run, tmp_path):
     code, _, err = run_cli("plot", run, "--out", tmp_path / "nodir" / "fig.png")
     assert_one_line_error(code, err, "nodir")
     (run / "config.json").write_text("{")
     code, _, err = run_cli("plot", run, "--out", tmp_path / "fig.png")
     assert_one_line_error(code, err, "config.json", "not readable JSON")
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["plot", "RUN", "--out", "OUT/fig.txt"], "--out OUT/fig.txt: unknown figure format '.txt'"),
+    (["plot", "RUN", "--out", "OUT/fig"], "--out OUT/fig: unknown figure format '(none)'"),
+    (["plot", "RUN", "--out", "OUT/f.png", "--diagnostics-out", "OUT/d.txt"],
+     "--diagnostics-out OUT/d.txt: unknown figure format"),
+    (["binds", "RUN", "--plot", "OUT/fig.txt"], "--plot OUT/fig.txt: unknown figure format"),
+    (["binds", "RUN", "--plot", "OUT/nodir/fig.png"], "--plot: cannot write OUT/nodir/fig.png"),
+])
+def test_a_figure_path_matplotlib_cannot_write_names_its_flag(run, tmp_path, capsys, argv,
+                                                              words):
+    """matplotlib's "Format 'txt' is not supported", after the figure was drawn, named
+    neither the flag nor the file; a path without a suffix was written as PATH.png."""
+    def fill(text):
+        return text.replace("RUN", str(run)).replace("OUT", str(tmp_path))
+    assert cli.main([fill(a) for a in argv]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and fill(words) in err, err
+    assert not list(tmp_path.glob("fig*"))
+
+
+@pytest.mark.parametrize("command, field, value, words", [
+    ("plot", "env", None, "config.env = None is not a string"),
+    ("summarize", "env", [1], "config.env = [1] is not a string"),
+    ("summarize", "total_steps", "x", "config.total_steps = 'x' is not a whole number > 0"),
+    ("summarize", "total_steps", None, "config.total_steps = None is not a whole number"),
+    ("summarize", "eval_every", {}, "config.eval_every = {} is not a whole number > 0"),
+    ("binds", "variant", -5, "config.variant = -5 is not a string"),
+    ("plot", "tau", {}, "config.tau = {} is not a string, finite number, bool, null or a "
+                        "list of those"),
+])
+def test_analysis_refuses_a_config_json_value_of_the_wrong_type_in_one_line(
+        run, tmp_path, capsys, command, field, value, words):
+    """Each was a traceback (TypeError, numpy's _UFuncNoLoopError) from deep in the tables
+    or the figure; now one line naming the file and the field, before anything is drawn."""
+    path = run / "config.json"
+    data = json.loads(path.read_text())
+    data["config"][field] = value
+    path.write_text(json.dumps(data))
+    argv = [command, str(run)] + (["--out", str(tmp_path / "f.png")] if command == "plot"
+                                  else [])
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"{path}: {words}" in err, err
 
 
 def test_ctrl_c_during_start_up_is_one_line(monkeypatch, capsys, tmp_path):

@@ -146,6 +146,35 @@ def test_ppo_hostile_checkpoint_is_refused_in_one_line(straight, tmp_path, capsy
     assert err.count("\n") == 1 and words in err and "Traceback" not in err, err
 
 
+@pytest.fixture(scope="module")
+def straight32(tmp_path_factory):
+    """A float32 PPO run of two rollouts (512 steps)."""
+    out = tmp_path_factory.mktemp("ppo32") / "straight"
+    config = make_ppo_config(**{**SMALL, "total_steps": 512, "dtype": "float32"})
+    return PPOTrainer(config, out).run(progress=False)
+
+
+@pytest.mark.parametrize("key, written, dtype, command", [
+    ("ppo.params", "float32", "float64", "train"), ("ppo.params", "float32", "float64", "eval"),
+    ("ppo.opt.v", "float32", "float64", "eval"), ("ppo.n_updates", "int64", "int32", "eval"),
+    ("rollout.obs", "float64", "float32", "train"), ("loop.recent", "float64", "float32", "train"),
+    ("loop.counters", "int64", "int32", "train"),
+])
+def test_ppo_a_member_in_another_dtype_than_the_run_writes_is_refused_by_name(
+        straight32, tmp_path, key, written, dtype, command):
+    """As TEAC's (test_checkpoint): one member rewritten in another dtype is not cast but
+    refused in one line naming the key, the float32 parameters given as float64 too."""
+    def edit(arrays, meta):
+        assert arrays[key].dtype == written
+        arrays[key] = arrays[key].astype(dtype)
+    path = _edited(straight32, tmp_path, edit) / "checkpoint.npz"
+    args = (["train", "--resume", path.parent, "--steps", "1000", "--progress", "none"]
+            if command == "train" else ["eval", path, "--episodes", "1"])
+    code, _, err = run_cli(*args)
+    assert_one_line_error(code, err, str(path), f"{key} has dtype {dtype}, expected exactly "
+                                                f"{written}")
+
+
 def _at_step(t, ep_len=None):
     """An edit moving the run to step ``t`` (and its episode to ``ep_len`` steps) with every
     other counter consistent with it: rollouts, rollout position, updates, Adam's steps, the
@@ -240,14 +269,19 @@ LAST_INFO_CASES = [  # the straight run's last_info after its 6th update, one va
     (_info(entropy=float("nan")), "last_info.entropy = nan"),
     (_info(surprise=1.0), "last_info has unknown keys surprise"),
     (_info(epoch_kl=None), "last_info has no epoch_kl after 6 updates"),
-    (lambda arrays, meta: meta["last_info"].update(policy_loss="x"), "malformed last_info"),
+    (lambda arrays, meta: meta["last_info"].update(policy_loss="x"),
+     "last_info.policy_loss = 'x' is not a number"),
+    (_info(clip_fraction=True), "last_info.clip_fraction = True is not a number"),
+    (lambda arrays, meta: meta.update(last_info=[["loss", 1.0]]),
+     "malformed last_info metadata: [['loss', 1.0]] is not an object"),
 ]
 
 
 @pytest.mark.parametrize("edit, words", LAST_INFO_CASES,
                          ids=["value-loss", "approx-kl", "grad-norm", "clip-fraction",
                               "explained-variance", "lr", "log-std-mean", "loss-inf",
-                              "entropy-nan", "unknown-key", "missing-key", "malformed"])
+                              "entropy-nan", "unknown-key", "missing-key", "malformed",
+                              "bool", "pairs"])
 def test_ppo_last_info_is_range_checked_on_resume(straight, tmp_path, capsys, edit, words):
     run = _edited(straight, tmp_path, edit)
     code = cli.main(["train", "--resume", str(run), "--steps", "2000", "--progress", "none"])
