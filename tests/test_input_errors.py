@@ -309,7 +309,7 @@ BAD_COMMAND_LINES = [
     ("python scripts/simd_check.py", "scripts/simd_check", ["--bogus"]),
     ("python scripts/simd_check.py", "scripts/simd_check", ["two"]),
     ("python scripts/profile_update.py", "scripts/profile_update", ["--bogus"]),
-    ("python scripts/hopper_versions.py", "scripts/hopper_versions", ["--bogus"]),
+    ("python scripts/task_versions.py", "scripts/task_versions", ["--bogus"]),
     ("python scripts/tianshou_anchor.py", "scripts/tianshou_anchor", ["clone", "--bogus"]),
     ("python scripts/tianshou_anchor.py", "scripts/tianshou_anchor", []),
     ("python scripts/refresh_tables.py", "scripts/refresh_tables", ["--bogus"]),

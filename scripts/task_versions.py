@@ -1,6 +1,6 @@
-"""How Gymnasium's Hopper-v4 and Hopper-v5 differ here: the same reset, the same actions.
+"""How Gymnasium's v4 and v5 of Figure 1's tasks differ here: Hopper stepped, the others' models.
 
-    OMP_NUM_THREADS=1 python scripts/hopper_versions.py [--seeds 20] [--steps 1000]
+    OMP_NUM_THREADS=1 python scripts/task_versions.py [--seeds 20] [--steps 1000]
 
 Makes both versions with ``gymnasium.make`` (each behind its own 1,000-step TimeLimit),
 resets them with the same seed and steps them with the same action sequence until either
@@ -9,7 +9,9 @@ smooth one (a sine per joint, period 40 steps, phases 0, 1/3 and 2/3 of a period
 0.8). It does so twice: at the default ``terminate_when_unhealthy=True`` (the setting every
 run of this project uses), and at ``terminate_when_unhealthy=False``, where episodes run
 to the time limit, so the dynamics are compared over whole 1,000-step episodes and the
-truncation flags are compared where they are set. It prints, per setting and sequence,
+truncation flags are compared where they are set. Walker2d's and HalfCheetah's v4 and v5
+models are compared as Hopper's, array by array, naming each element that differs (a geom,
+body, joint or actuator). It prints, per setting and sequence,
 the largest differences in observation, in the full simulator state (qpos, qvel, x
 included) and in reward, how often terminated and truncated disagree, and the reward split
 into its three terms: forward (x velocity), control cost and survival. Hopper-v4 reports
@@ -32,11 +34,13 @@ PERIOD, AMPLITUDE = 40, 0.8
 
 
 def make(env_id, terminate):
+    """The environment; ``terminate`` is Hopper's terminate_when_unhealthy (None: not set)."""
     import gymnasium as gym
 
+    kwargs = {} if terminate is None else {"terminate_when_unhealthy": terminate}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # v4's deprecation notice
-        return gym.make(env_id, terminate_when_unhealthy=terminate)
+        return gym.make(env_id, **kwargs)
 
 
 def actions(kind, seed, steps):
@@ -62,9 +66,27 @@ def terms(env_id, reward, info, action):
     return forward, ctrl, reward - forward - ctrl
 
 
-def compare_models():
-    """Names of the MjModel arrays and options that differ between v4 and v5."""
-    models = [make(v, True).unwrapped for v in VERSIONS]
+NAMED = {"geom_": "mjOBJ_GEOM", "body_": "mjOBJ_BODY", "jnt_": "mjOBJ_JOINT",
+         "actuator_": "mjOBJ_ACTUATOR"}
+
+
+def differing_rows(model, name, a, b):
+    """The named elements (rows) of array ``name`` where ``a`` and ``b`` differ."""
+    import mujoco
+
+    prefix = next((p for p in NAMED if name.startswith(p)), None)
+    if prefix is None or a.shape != b.shape or a.ndim == 0:
+        return []
+    kind = getattr(mujoco.mjtObj, NAMED[prefix])
+    rows = np.flatnonzero(np.any((a != b).reshape(len(a), -1), axis=1))
+    return [f"{mujoco.mj_id2name(model, kind, int(r))} {a[r].tolist()} vs {b[r].tolist()}"
+            for r in rows]
+
+
+def compare_models(task="Hopper"):
+    """The MjModel arrays and options that differ between the task's v4 and v5."""
+    models = [make(f"{task}-{v}", True if task == "Hopper" else None).unwrapped
+              for v in ("v4", "v5")]
     differ, compared = [], 0
     for name in dir(models[0].model):
         if name.startswith("_"):
@@ -76,7 +98,8 @@ def compare_models():
         if isinstance(a, np.ndarray):
             compared += 1
             if a.shape != b.shape or not np.array_equal(a, b, equal_nan=True):
-                differ.append(name)
+                rows = differing_rows(models[0].model, name, a, b)
+                differ.append(f"{name}: {'; '.join(rows)}" if rows else name)
     opt = [models[0].model.opt, models[1].model.opt]
     for name in dir(opt[0]):
         if name.startswith("_"):
@@ -87,7 +110,7 @@ def compare_models():
             if not np.array_equal(np.asarray(a), np.asarray(b)):
                 differ.append(f"opt.{name}")
     same_skip = models[0].frame_skip == models[1].frame_skip and models[0].dt == models[1].dt
-    print(f"models: {compared} arrays and options compared, {len(differ)} differ"
+    print(f"{task} models: {compared} arrays and options compared, {len(differ)} differ"
           f"{' (' + ', '.join(differ) + ')' if differ else ''}; frame_skip "
           f"{models[0].frame_skip} vs {models[1].frame_skip}, dt {models[0].dt} vs "
           f"{models[1].dt}{'' if same_skip else ' (DIFFERENT)'}")
@@ -168,7 +191,7 @@ def report(terminate, kind, seeds, steps):
 
 
 def main(argv=None):
-    parser = OneLineParser(prog="python scripts/hopper_versions.py",
+    parser = OneLineParser(prog="python scripts/task_versions.py",
                            description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=20, help="reset seeds 0..N-1 (20)")
     parser.add_argument("--steps", type=int, default=1000,
@@ -187,6 +210,9 @@ def main(argv=None):
     for terminate in (True, False):
         for kind in ("uniform", "sine"):
             report(terminate, kind, args.seeds, args.steps)
+    print()
+    for task in ("Walker2d", "HalfCheetah"):
+        compare_models(task)
     return 0
 
 
