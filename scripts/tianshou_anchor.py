@@ -30,6 +30,7 @@ too, with the published point itself.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import subprocess
@@ -160,13 +161,16 @@ def print_anchor(task, steps, returns):
     return anchor
 
 
-def print_ours(paths, anchor):
-    """Each group of our runs against the anchor's scores on this axis."""
+def print_ours(task, paths, anchor):
+    """Each group of our runs of ``task`` against the anchor's scores on this axis."""
     for label, runs in group_runs(find_runs(paths), by=["label"]).items():
+        for run, _, config in runs:
+            if not str(config.get("env", "")).startswith(f"{task}-"):
+                raise AnchorError(f"{run}: a run of {config.get('env')!r}, not of {task}")
         steps, values = aligned(runs, "eval_return_mean")
-        print(f"{label}, {len(runs)} seeds:")
+        print(f"{label}, {len(runs)} runs:")
         for name, ours in measures(steps, values).items():
-            print(f"  {name}: {robust(ours)}")
+            print(f"  {name} ({len(ours)} seeds): {robust(ours)}")
             print(f"    minus Tianshou's: {versus(ours, anchor[name])}")
 
 
@@ -182,16 +186,18 @@ def main(argv=None):
     tasks = args.task or list(OURS)
     if args.ours and len(tasks) != 1:
         parser.error("--ours: name one --task whose runs these are")
+    out = io.StringIO()
     try:
-        for k, task in enumerate(tasks):
-            ours = args.ours or [ROOT / "results" / d for d in OURS[task]
-                                 if (ROOT / "results" / d).exists()]
-            print("" if k == 0 else "\n", end="")
-            anchor = print_anchor(task, *read_anchor(args.tianshou, task))
-            print_ours(ours, anchor)
-    except (AnchorError, FileNotFoundError) as exc:
+        with contextlib.redirect_stdout(out):  # printed whole, or not at all
+            for k, task in enumerate(tasks):
+                ours = args.ours or [ROOT / "results" / d for d in OURS[task]
+                                     if (ROOT / "results" / d).exists()]
+                print("" if k == 0 else "\n", end="")
+                print_ours(task, ours, print_anchor(task, *read_anchor(args.tianshou, task)))
+    except (ValueError, OSError) as exc:  # AnchorError, and the run readers' errors
         print(f"python scripts/tianshou_anchor.py: {exc}", file=sys.stderr)
         return 1
+    print(out.getvalue(), end="")
     return 0
 
 

@@ -74,3 +74,24 @@ def test_a_directory_that_is_not_tianshous_clone_is_one_line_and_exit_1(tmp_path
     assert err.startswith(f"python scripts/tianshou_anchor.py: {tmp_path}: no "
                           "examples/mujoco/benchmark/Hopper-v3/sac/")
     assert "\n" not in err and "Traceback" not in err
+
+
+def _fake_clone(tmp_path, monkeypatch):
+    """read_anchor replaced by a CSV of the right form (Tianshou's clone is not in CI)."""
+    steps, returns = anchor.parse_anchor(_csv(range(0, 125_000, 5_000)), "t.csv")
+    monkeypatch.setattr(anchor, "read_anchor", lambda git_dir, task: (steps, returns))
+    return tmp_path
+
+
+@pytest.mark.parametrize("runs, words", [
+    ("sac_final_hopper", "a run of 'Hopper-v5', not of Walker2d"),  # another task's runs
+    ("hopper", "has no swept value or config field 'label'"),  # runs without a label
+])
+def test_runs_of_another_task_or_without_a_label_are_one_line_and_print_nothing(
+        tmp_path, monkeypatch, capsys, runs, words):
+    clone = _fake_clone(tmp_path, monkeypatch)
+    results = anchor.ROOT / "results" / runs
+    assert anchor.main([str(clone), "--task", "Walker2d", "--ours", str(results)]) == 1
+    out, err = capsys.readouterr()
+    assert out == ""  # nothing half-written to a redirected results file
+    assert words in err and err.count("\n") == 1 and "Traceback" not in err
