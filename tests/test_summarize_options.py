@@ -230,3 +230,16 @@ def test_name_flag_errors_are_one_line(tmp_path, capsys):
         assert cli.main(argv) == 2
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and "--name 'variant=sa" in err, err
+
+
+def test_a_by_field_named_twice_is_one_line(tmp_path, capsys):
+    """``--by seed seed`` would label groups ``seed=0, seed=0``: summarize, binds and plot
+    refuse it, exit 2, in one line naming the field."""
+    write_run(tmp_path / "sac" / "seed=0", [100.0] * 25, variant="sac")
+    for argv in (["summarize", str(tmp_path), "--by", "variant", "seed", "variant"],
+                 ["binds", str(tmp_path), "--by", "seed", "seed"],
+                 ["plot", str(tmp_path), "--by", "seed", "seed", "--out",
+                  str(tmp_path / "f.png")]):
+        assert cli.main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "the field is named twice" in err, err

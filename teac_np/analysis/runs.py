@@ -243,7 +243,10 @@ def _any_algorithms_field(key):
 def _labels_by(loaded, by):
     """Each run's label from the fields ``by``. A field of another algorithm's config (PPO
     has no ``log_std_min``) is left out of a run's label; a field of no algorithm, neither
-    swept nor in the run's config, is an error that names it."""
+    swept nor in the run's config, is an error that names it, as is a field named twice."""
+    twice = sorted({key for key in by if by.count(key) > 1})
+    if twice:
+        raise ValueError(f"--by {twice[0]}: the field is named twice")
     labels = []
     for run, _, config in loaded:
         parts = []
