@@ -175,6 +175,15 @@ if [ -n "$presets" ]; then
     $R/teac_sac_hopper_seeds10_19/label=sac-sb3 $R/teac_sac_hopper_seeds10_19/label=teac-floor-sb3)"
   teac-np plot $hopper_presets $presets --by label --out $R/presets_three_tasks.png
 fi
+# the two presets on Walker2d-v4, whose model (the right foot's friction) is v3's, beside
+# their Walker2d-v5 runs: is the task's version the gap to Tianshou's SAC on Walker2d?
+walker_v4=$(with_runs $R/sac_sb3_walker2d_v4 $R/teac_walker2d_v4)
+if [ -n "$walker_v4" ]; then
+  walker="$walker_v4 $(with_runs $R/presets_walker_cheetah/env=Walker2d-v5 \
+    $R/presets_walker_cheetah_seeds5_9/env=Walker2d-v5)"
+  teac-np plot $walker --by label --out $R/walker2d_versions.png
+  table $R/walker2d_versions.md teac-np summarize $walker --by label --versus label=sac-sb3
+fi
 # results/hopper's and the divergence study's tables, printed by the same summarize as
 # the others, so that every table has the same columns
 table $R/summary.md teac-np summarize $R/hopper "${hopper_names[@]}"

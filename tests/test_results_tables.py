@@ -77,6 +77,9 @@ TEAC_SB3_BASE = (R / "teac_sb3_base_hopper", R / "teac_sb3_base_tau_hopper",
                  R / "sac_sb3_floor_hopper")
 PRESETS = (R / "presets_walker_cheetah",  # teac-floor-sb3 and sac-sb3 on Walker2d, HalfCheetah
            R / "presets_walker_cheetah_seeds5_9")
+WALKER = (R / "sac_sb3_walker2d_v4", R / "teac_walker2d_v4",  # Walker2d-v4 beside v5
+          *(R / d / "env=Walker2d-v5" for d in ("presets_walker_cheetah",
+                                                 "presets_walker_cheetah_seeds5_9")))
 EPS = R / "sac_sb3_schedule_eps_hopper"  # the screen's second best, seeds 5-9
 FRESH = R / "teac_sac_hopper_seeds10_19"
 POOLED = (*SAC_SB3, R / "teac_sb3_base_hopper" / "label=teac-floor-sb3",
@@ -131,6 +134,7 @@ TABLES = {  # each committed table, and the call scripts/figures_and_tables.sh m
     "teac_sac_hopper_seeds0_19_binds.md": lambda: binds(_held(*POOLED), ["label"]),
     "presets_walker_cheetah.md": lambda: summarize(_held(*PRESETS), ["label"], "label=sac-sb3"),
     "presets_walker_cheetah_binds.md": lambda: binds(_held(*PRESETS), ["label"]),
+    "walker2d_versions.md": lambda: summarize(_held(*WALKER), ["label"], "label=sac-sb3"),
 }
 
 
