@@ -22,9 +22,9 @@ the sample one); the mean curve on both axes around it; and each seed's score on
 project's axis, the mean of its evaluations at environment steps 80k–100k (Tianshou's
 70k–90k) and its evaluation at environment step 100k (Tianshou's 90k), compared with each
 group of runs under ``--ours`` (default: on Hopper ``sac-sb3`` and ``teac-floor-sb3`` over
-seeds 0–19 and ``sac-tianshou``; on the other two the presets' runs) by the statistics of
-``teac-np summarize``: Welch's 95% interval, the IQM and mean with their stratified-bootstrap
-intervals, and P(better). Runs evaluated at environment step 110,000 are compared there
+seeds 0–19 and ``sac-tianshou``; on the other two the presets' runs, on Walker2d v4's too)
+by the statistics of ``teac-np summarize``: Welch's 95% interval, the IQM and mean with their
+stratified-bootstrap intervals, and P(better). Runs evaluated at environment step 110,000 are compared there
 too, with the published point itself.
 """
 
@@ -57,7 +57,8 @@ OURS = {  # per task, this project's runs to compare: sac-sb3 and teac-floor-sb3
                "teac_sb3_base_hopper/label=teac-floor-sb3",
                "teac_sac_hopper_seeds10_19/label=teac-floor-sb3", "sac_tianshou_hopper",
                "sac_tianshou_grid_hopper"],
-    "Walker2d": [f"{d}/env=Walker2d-v5" for d in PRESETS],
+    "Walker2d": [*(f"{d}/env=Walker2d-v5" for d in PRESETS), "sac_sb3_walker2d_v4",
+                 "teac_walker2d_v4"],
     "HalfCheetah": [f"{d}/env=HalfCheetah-v5" for d in PRESETS],
 }
 
