@@ -24,8 +24,8 @@ project's axis, the mean of its evaluations at environment steps 80k–100k (Tia
 group of runs under ``--ours`` (default: on Hopper ``sac-sb3`` and ``teac-floor-sb3`` over
 seeds 0–19 and ``sac-tianshou``; on the other two the presets' runs, on Walker2d v4's too)
 by the statistics of ``teac-np summarize``: Welch's 95% interval, the IQM and mean with their
-stratified-bootstrap intervals, and P(better). Runs evaluated at environment step 110,000 are compared there
-too, with the published point itself.
+stratified-bootstrap intervals, and P(better). Runs evaluated at environment step 110,000
+are compared there too, with the published point itself.
 """
 
 from __future__ import annotations
