@@ -78,7 +78,7 @@ def _column(path, rows, i, key):
     the needed columns."""
     values = np.empty(len(rows))
     for j, (line, row) in enumerate(rows):
-        value = float(row[i]) if _is_number(row[i]) else None
+        value = _float(row[i])
         nan_ok = key not in NEEDED_COLUMNS and value is not None and math.isnan(value)
         if not nan_ok and not (value is not None and abs(value) <= MAX_VALUE):
             raise ValueError(f"{path} line {line}: column {key} is {row[i]!r}, not a number "
@@ -142,12 +142,12 @@ def _scalar(value):
     return value is None or isinstance(value, str | int | bool)
 
 
-def _is_number(text):
+def _float(text):
+    """``float(text)``, or None where the text is not a number."""
     try:
-        float(text)
+        return float(text)
     except (TypeError, ValueError):
-        return False
-    return True
+        return None
 
 
 def find_runs(paths):
