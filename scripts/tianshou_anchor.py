@@ -41,7 +41,7 @@ import numpy as np
 
 from teac_np.analysis import rl_stats
 from teac_np.analysis.runs import aligned, find_runs, group_runs
-from teac_np.analysis.summarize import welch_interval, window_means
+from teac_np.analysis.summarize import describe, interval_cell, versus_cell, window_means
 from teac_np.cli_args import OneLineParser
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -107,20 +107,11 @@ def at(steps, returns, step):
 
 
 def robust(scores):
-    """'mean (min–max); IQM [95% CI]; mean [95% CI]' of one score per seed."""
+    """'mean (min–max); IQM [95% CI]; mean [95% CI]' of one score per seed, in the cells
+    of ``teac-np summarize``."""
     stats = rl_stats.mean_and_iqm(scores)
-    iqm, mean = stats["iqm"], stats["mean"]
-    return (f"{scores.mean():,.0f} ({scores.min():,.0f}–{scores.max():,.0f}); IQM "
-            f"{iqm[0]:,.0f} [{iqm[1]:,.0f}, {iqm[2]:,.0f}]; mean {mean[0]:,.0f} "
-            f"[{mean[1]:,.0f}, {mean[2]:,.0f}]")
-
-
-def versus(ours, theirs):
-    """'diff (Welch low to high); P(better) p [low, high]' of ours against theirs."""
-    diff, low, high = welch_interval(ours, theirs)
-    better = rl_stats.probability_of_improvement(ours, theirs)
-    return (f"{diff:+,.0f} (Welch 95%: {low:+,.0f} to {high:+,.0f}; {len(ours)} vs "
-            f"{len(theirs)} seeds); P(better) {better[0]:.2f} [{better[1]:.2f}, {better[2]:.2f}]")
+    return (f"{describe(scores)}; IQM {interval_cell(*stats['iqm'], '{:.0f}')}; mean "
+            f"{interval_cell(*stats['mean'], '{:.0f}')}")
 
 
 def measures(steps, values):
@@ -172,7 +163,7 @@ def print_ours(task, paths, anchor):
         print(f"{label}, {len(runs)} runs:")
         for name, ours in measures(steps, values).items():
             print(f"  {name} ({len(ours)} seeds): {robust(ours)}")
-            print(f"    minus Tianshou's: {versus(ours, anchor[name])}")
+            print(f"    minus Tianshou's (Welch 95%): {versus_cell(ours, anchor[name])}")
 
 
 def main(argv=None):

@@ -118,7 +118,7 @@ def row(label, runs, marks, window=WINDOW, headers=None):
     scores = window_means(steps, values, window)
     cells.append(describe(scores))
     robust = rl_stats.mean_and_iqm(scores)
-    cells += [_interval_cell(*robust["iqm"], "{:.0f}"), _interval_cell(*robust["mean"], "{:.0f}")]
+    cells += [interval_cell(*robust["iqm"], "{:.0f}"), interval_cell(*robust["mean"], "{:.0f}")]
     last = [int(prog["step"][-1]) for _, prog, _ in runs]
     going = [_in_progress(run, prog, config) for run, prog, config in runs]
     cells.append(str(stopped_early(runs)))
@@ -201,7 +201,7 @@ def summarize(paths, by=None, versus=None, window=None, marks=None, names=None):
         if versus is not None:
             ref = references[label]
             cell = ("no such group here" if ref is None else "reference" if ref == label
-                    else _versus_cell(_scores(runs, window), _scores(groups[ref], window)))
+                    else versus_cell(_scores(runs, window), _scores(groups[ref], window)))
             line += f" {cell} |"
         lines.append(line)
     return "\n".join(lines)
@@ -283,19 +283,21 @@ def _reference(label, runs, versus, groups):
     return None
 
 
-def _versus_cell(scores, reference):
+def versus_cell(scores, reference):
+    """'diff (Welch low to high; n vs m seeds); P(better) p [low, high]' of ``scores``
+    against ``reference``, one score per run each."""
     n = int(np.isfinite(scores).sum()), int(np.isfinite(reference).sum())
     diff, low, high = welch_interval(scores, reference)
     seeds = f"{n[0]} vs {n[1]} seeds"
     if not np.isfinite(diff):
         return f"— ({seeds})"
-    better = _interval_cell(*rl_stats.probability_of_improvement(scores, reference), "{:.2f}")
+    better = interval_cell(*rl_stats.probability_of_improvement(scores, reference), "{:.2f}")
     if not np.isfinite(low):
         return f"{diff:+.0f} (no interval; {seeds}); P(better) {better}"
     return f"{diff:+.0f} ({low:+.0f} to {high:+.0f}; {seeds}); P(better) {better}"
 
 
-def _interval_cell(point, low, high, fmt):
+def interval_cell(point, low, high, fmt):
     """'point [low, high]', 'point (no interval)' below 2 seeds, '—' without a score."""
     if not np.isfinite(point):
         return "—"
