@@ -389,7 +389,7 @@ def test_ppo_a_state_that_fails_the_readers_checks_is_not_saved(tmp_path):
 
     trainer.env.step = poisoned
     message = _run_until_error(trainer)
-    assert "checkpoint.npz (not written): rollout.rew contains NaN or inf at step 300" in message
+    assert "checkpoint.npz (not written at step 300): rollout.rew contains NaN or inf" in message
     assert "no checkpoint was written" in message, message
     assert not (tmp_path / "r" / "checkpoint.npz").exists()
 

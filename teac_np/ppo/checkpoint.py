@@ -70,12 +70,12 @@ def save(trainer):
             "last_info": trainer.last_info, "exact_episode": trainer.env is not None
             and env_state(trainer.env) is not None}
     arrays, path = state(trainer), trainer.out / "checkpoint.npz"
+    where = f"{path} (not written at step {trainer.t})"
     try:
-        check(trainer, arrays, f"{path} (not written)")
-        state_ranges.check_last_info(trainer.last_info, arrays, a, f"{path} (not written)")
+        check(trainer, arrays, where)
+        state_ranges.check_last_info(trainer.last_info, arrays, a, where)
     except CheckpointError as exc:
-        where = "" if " at step " in str(exc) else f" at step {trainer.t}"
-        raise TrainingError(f"{exc}{where}; {trainer.kept()}") from None
+        raise TrainingError(f"{exc}; {trainer.kept()}") from None
     checkpoint.save(path, arrays, meta)
     trainer.saved_step = trainer.t
 
