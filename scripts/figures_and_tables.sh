@@ -177,7 +177,7 @@ if [ -n "$presets" ]; then
 fi
 # the two presets on Walker2d-v4, whose model (the right foot's friction) is v3's, beside
 # their Walker2d-v5 runs: is the task's version the gap to Tianshou's SAC on Walker2d?
-walker_v4=$(with_runs $R/sac_sb3_walker2d_v4 $R/teac_walker2d_v4)
+walker_v4=$(with_runs $R/sac_sb3_walker2d_v4 $R/teac_walker2d_v4 $R/presets_walker2d_v4_seeds5_9)
 if [ -n "$walker_v4" ]; then
   walker="$walker_v4 $(with_runs $R/presets_walker_cheetah/env=Walker2d-v5 \
     $R/presets_walker_cheetah_seeds5_9/env=Walker2d-v5)"

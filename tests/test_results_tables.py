@@ -78,6 +78,7 @@ TEAC_SB3_BASE = (R / "teac_sb3_base_hopper", R / "teac_sb3_base_tau_hopper",
 PRESETS = (R / "presets_walker_cheetah",  # teac-floor-sb3 and sac-sb3 on Walker2d, HalfCheetah
            R / "presets_walker_cheetah_seeds5_9")
 WALKER = (R / "sac_sb3_walker2d_v4", R / "teac_walker2d_v4",  # Walker2d-v4 beside v5
+          R / "presets_walker2d_v4_seeds5_9",
           *(R / d / "env=Walker2d-v5" for d in ("presets_walker_cheetah",
                                                  "presets_walker_cheetah_seeds5_9")))
 EPS = R / "sac_sb3_schedule_eps_hopper"  # the screen's second best, seeds 5-9
