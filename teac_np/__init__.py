@@ -33,10 +33,11 @@ Subpackages, each importing only those before it (``tests/test_layout.py``):
   against SB3's), ``bench.concurrent`` (N loops at once), ``bench.sb3_sac`` (the ``sac``
   update against SB3's, update for update), ``bench.peer_train`` (SB3's SAC and PPO
   trained and evaluated by teac-np's protocol).
-* ``analysis``: ``analysis.runs`` (reading runs and sweeps), ``analysis.plotting``
-  (figures), ``analysis.summarize`` (the results table), ``analysis.rl_stats`` (its IQM,
-  bootstrap intervals and probability of improvement, by rliable), ``analysis.binds`` (does
-  the trust region bind) and ``analysis.notebook`` (helpers for the teaching notebooks).
+* ``analysis``: ``analysis.runs`` (reading runs and sweeps), ``analysis.progress_csv`` (a
+  run's ``progress.csv``, each column in its range), ``analysis.plotting`` (figures),
+  ``analysis.summarize`` (the results table), ``analysis.rl_stats`` (its IQM, bootstrap
+  intervals and probability of improvement, by rliable), ``analysis.binds`` (does the trust
+  region bind) and ``analysis.notebook`` (helpers for the teaching notebooks).
 
 ``cli`` is the ``teac-np`` command line; ``cli_args`` its parser class, whose errors are one
 line (every command and script uses it).

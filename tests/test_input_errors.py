@@ -220,8 +220,8 @@ def _progress(directory, column, values):
 def test_read_progress_refuses_a_value_outside_its_columns_range(tmp_path, column, values,
                                                                  words):
     """A negative α, a clip fraction of 7, a count of 2.5, a wall time that runs back: each
-    is a value no run writes (runs.COLUMN_RANGES), refused in one line naming the file, the
-    line, the column, the value and the range, where it reached the tables before."""
+    is a value no run writes (progress_csv.COLUMN_RANGES), refused in one line naming the
+    file, the line, the column, the value and the range."""
     from teac_np.analysis.runs import read_progress
 
     path = _progress(tmp_path / "run", column, values)
@@ -253,7 +253,7 @@ def test_read_progress_takes_the_values_at_the_edges_of_each_range(tmp_path, col
 def test_every_ranged_column_is_one_a_run_writes():
     """COLUMN_RANGES names columns of TEAC's, PPO's and a peer's progress.csv (a misspelt
     name would leave its column unchecked)."""
-    from teac_np.analysis.runs import COLUMN_RANGES
+    from teac_np.analysis.progress_csv import COLUMN_RANGES
     from teac_np.ppo.progress import PPO_COLUMNS
     from teac_np.training.progress import CSV_COLUMNS
 
