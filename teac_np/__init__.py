@@ -39,7 +39,8 @@ Subpackages, each importing only those before it (``tests/test_layout.py``):
   the trust region bind) and ``analysis.notebook`` (helpers for the teaching notebooks).
 
 ``cli`` is the ``teac-np`` command line; ``cli_args`` its parser class, whose errors are one
-line (every command and script uses it).
+line, and the types of its integer flags, each with its range (every command and script
+uses them).
 """
 
 __version__ = "0.1.0"

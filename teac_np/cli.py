@@ -17,7 +17,7 @@ import sys
 import typing
 
 from teac_np import __version__
-from teac_np.cli_args import OneLineParser
+from teac_np.cli_args import OneLineParser, episodes_int, int_in, seed_int, width_int
 from teac_np.training.config import VARIANTS, TEACConfig, field_docs, make_config
 from teac_np.training.ppo_config import PPO_VARIANTS, PPOConfig, algo_of, make_ppo_config
 from teac_np.training.progress import EXIT_STOPPED
@@ -78,7 +78,7 @@ def _add_config_flags(parser, algo="teac"):
             parser.add_argument(*names, dest=f.name, action=argparse.BooleanOptionalAction,
                                 default=None, help=help_text)
         elif f.name == "hidden":
-            parser.add_argument(*names, dest=f.name, type=int, nargs="+", default=None,
+            parser.add_argument(*names, dest=f.name, type=width_int, nargs="+", default=None,
                                 metavar="WIDTH", help=help_text)
         else:
             kinds = [t for t in typing.get_args(hint) if t is not type(None)] or [hint]
@@ -107,7 +107,8 @@ def group_names(pairs):
 def build_parser(argv=None):
     """The parser; ``argv`` (the command line to parse) only decides which algorithm's
     config flags ``train`` takes (``--algo ppo``: PPO's)."""
-    from teac_np.bench.speed import add_arguments, positive_int, seed_int
+    from teac_np.bench.speed import add_arguments
+    from teac_np.training.sweep_spec import MAX_RUNS
 
     algo = _algo_in(argv)
 
@@ -137,7 +138,9 @@ def build_parser(argv=None):
 
     ev = sub.add_parser("eval", help="evaluate a checkpoint with the deterministic policy")
     ev.add_argument("checkpoint")
-    ev.add_argument("--episodes", type=positive_int, default=10)
+    ev.add_argument("--episodes", type=episodes_int, default=10,
+                    help="deterministic episodes (default 10; at most 100,000, as a config's "
+                    "eval_episodes)")
     ev.add_argument("--env", help="environment id, only to confirm one naming a module "
                     "(module:Env-v0); it must match the recorded id")
     ev.add_argument("--seed", type=seed_int, default=12345,
@@ -159,8 +162,9 @@ def build_parser(argv=None):
     sweep = sub.add_parser("sweep", help="run every run of a TOML spec (resumable)")
     sweep.add_argument("spec", metavar="SPEC.toml")
     sweep.add_argument("--out", required=True, metavar="DIR", help="the sweep's directory")
-    sweep.add_argument("--workers", type=int, default=None,
-                       help="train processes at once (local backend; default: the cores)")
+    sweep.add_argument("--workers", type=int_in(1, MAX_RUNS), default=None,
+                       help="train processes at once (local backend; default: the cores; at "
+                       f"most {MAX_RUNS:,}, the most runs a spec may have)")
     sweep.add_argument("--backend", choices=("local", "ray"), default="local")
     sweep.add_argument("--address", default=None,
                        help="Ray cluster address (default: a local Ray on this machine)")

@@ -10,6 +10,11 @@ An unknown flag is named even when a required argument is missing too (``teac-np
 "unrecognized arguments: --bogus", and so for a subcommand's: ``teac-np eval --bogus``);
 argparse itself reports only the missing argument ("the following arguments are required:
 command"), which hides the mistyped flag.
+
+The integer flags of every command take the types made by :func:`int_in`, each with its
+range: a value outside it is ``argument FLAG: must be in LOW..HIGH, got X``, and text that
+is not an integer ``argument FLAG: invalid int value: 'X'``. The bounds are the project's
+own limits (``teac_np.training.config``), so a flag is held to what a config would be.
 """
 
 from __future__ import annotations
@@ -17,6 +22,8 @@ from __future__ import annotations
 import argparse
 import copy
 import sys
+
+from teac_np.training.config import LIMITS, MAX_WIDTH, SEED_MAX
 
 EXIT_USAGE = 2  # argparse's exit status for a bad command line
 
@@ -52,3 +59,26 @@ def _required_actions(parser):
         if isinstance(action, argparse._SubParsersAction):
             for sub in action.choices.values():
                 yield from _required_actions(sub)
+
+
+def int_in(low, high):
+    """An argparse type: an integer in ``low..high``, both included. It refuses text that
+    is not an integer ("invalid int value: 'x'") and an integer outside the range ("must
+    be in LOW..HIGH, got X"); argparse puts ``argument FLAG:`` before either."""
+    def parse(text):
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"invalid int value: {text!r}") from None
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"must be in {low:,}..{high:,}, got {value}")
+        return value
+
+    return parse
+
+
+seed_int = int_in(0, SEED_MAX)  # a seed, as every algorithm here takes one
+count_int = int_in(1, LIMITS["total_steps"])  # steps, updates or rollouts: at most a run's steps
+episodes_int = int_in(1, LIMITS["eval_episodes"])  # evaluation episodes, as a config's
+threads_int = int_in(1, LIMITS["blas_threads"])  # BLAS or torch threads, as a config's
+width_int = int_in(1, MAX_WIDTH)  # a hidden layer's width, as a config's

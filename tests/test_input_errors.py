@@ -66,7 +66,8 @@ def test_a_count_no_run_reaches_is_refused_on_the_command_line_and_in_a_file(
 
 def test_bench_steps_zero_is_refused():
     code, _, err = run_cli("bench", "--steps", "0", "--no-peers")
-    assert code == 2 and "--steps: must be at least 1" in err and "Traceback" not in err
+    assert code == 2 and "--steps: must be in 1..1,000,000,000,000, got 0" in err
+    assert "Traceback" not in err
 
 
 @pytest.mark.parametrize("key, value", [("rng.batch_rng", "not json"),
@@ -262,7 +263,7 @@ def test_eval_video_errors_through_the_cli(run, tmp_path, video, words):
     assert_one_line_error(code, err, *words)
     assert "return over" not in out
     code, _, err = run_cli("eval", run / "checkpoint.npz", "--episodes", "0")
-    assert code == 2 and "--episodes: must be at least 1" in err
+    assert code == 2 and "--episodes: must be in 1..100,000, got 0" in err
 
 
 # Every command line's argument errors (OneLineParser, teac_np/cli_args.py): one line, no

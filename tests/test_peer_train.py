@@ -153,7 +153,7 @@ def test_a_second_ctrl_c_while_the_first_is_reported_ends_the_same_way(tmp_path,
 @pytest.mark.parametrize("flag, value, words", [
     ("--seed", "-1", "argument --seed: must be in 0..4,294,967,295, got -1"),
     ("--seed", "4294967296", "argument --seed: must be in 0..4,294,967,295"),
-    ("--steps", "0", "argument --steps: must be a positive integer"),
+    ("--steps", "0", "argument --steps: must be in 1..1,000,000,000,000, got 0"),
 ])
 def test_a_bad_number_is_one_line_naming_its_flag(capsys, flag, value, words):
     with pytest.raises(SystemExit) as exit_info:

@@ -158,15 +158,14 @@ def run(n, steps, seed=0, peers=True):
 
 
 def main(argv=None):
-    from teac_np.bench import speed
-    from teac_np.cli_args import OneLineParser
+    from teac_np.cli_args import OneLineParser, count_int, seed_int
 
     parser = OneLineParser(prog="python -m teac_np.bench.concurrent",
                            description="one timed teac-np loop (a child of "
                            "teac-np bench --concurrent)")
     parser.add_argument("--worker", action="store_true", required=True)
-    parser.add_argument("--steps", type=int, default=2000)
-    parser.add_argument("--seed", type=speed.seed_int, default=0)
+    parser.add_argument("--steps", type=count_int, default=2000)
+    parser.add_argument("--seed", type=seed_int, default=0)
     args = parser.parse_args(argv)
     return worker(args.steps, args.seed)
 

@@ -19,7 +19,6 @@ interrupted run is made again from the start.
 
 from __future__ import annotations
 
-import argparse
 import json
 import signal
 import sys
@@ -30,10 +29,11 @@ from pathlib import Path
 import numpy as np
 
 from teac_np import __version__
-from teac_np.cli_args import OneLineParser
-from teac_np.training.config import SEED_MAX
+from teac_np.cli_args import OneLineParser, int_in, seed_int, width_int
+from teac_np.training.config import MAX_LAYERS, MAX_WIDTH
 from teac_np.training.envs import EnvError, make_env
 from teac_np.training.evaluate import deterministic_returns
+from teac_np.training.peer_config import LIMITS
 from teac_np.training.progress import (
     CSV_COLUMNS,
     EXIT_STOPPED,
@@ -199,35 +199,24 @@ def train_peer(args, settings):
     return out
 
 
-def _positive(text):
-    value = int(text)
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
-    return value
-
-
-def _seed(text):
-    value = int(text)
-    if not 0 <= value <= SEED_MAX:
-        raise argparse.ArgumentTypeError(f"must be in 0..{SEED_MAX:,}, got {text}")
-    return value
-
-
 def build_parser():
     p = OneLineParser(prog=PROG,
                       description=__doc__.splitlines()[0])
     p.add_argument("--algo", choices=sorted(ALGOS), required=True)
     p.add_argument("--out", required=True, metavar="RUN_DIR")
     p.add_argument("--env", default="Hopper-v5")
-    p.add_argument("--seed", type=_seed, default=0)
-    p.add_argument("--steps", type=_positive, default=100_000)
-    p.add_argument("--eval-every", type=_positive, default=4_000)
-    p.add_argument("--eval-episodes", type=_positive, default=10)
-    p.add_argument("--threads", type=_positive, default=1, help="torch's intra-op threads")
-    p.add_argument("--learning-starts", type=int, default=None,
-                   help="override the algorithm's learning_starts (tests, smoke runs)")
-    p.add_argument("--net-arch", type=_positive, nargs="+", default=None, metavar="WIDTH",
-                   help="override the hidden widths (tests, smoke runs)")
+    p.add_argument("--seed", type=seed_int, default=0)
+    p.add_argument("--steps", type=int_in(1, LIMITS["total_steps"]), default=100_000)
+    p.add_argument("--eval-every", type=int_in(1, LIMITS["eval_every"]), default=4_000)
+    p.add_argument("--eval-episodes", type=int_in(1, LIMITS["eval_episodes"]), default=10)
+    p.add_argument("--threads", type=int_in(1, LIMITS["threads"]), default=1,
+                   help="torch's intra-op threads")
+    p.add_argument("--learning-starts", type=int_in(0, LIMITS["learning_starts"]),
+                   default=None, help="override the algorithm's learning_starts (tests, smoke "
+                   "runs)")
+    p.add_argument("--net-arch", type=width_int, nargs="+", default=None, metavar="WIDTH",
+                   help=f"override the hidden widths (tests, smoke runs): 1 to {MAX_LAYERS} "
+                   f"widths of at most {MAX_WIDTH:,}")
     p.add_argument("--progress", choices=("none", "lines"), default="none",
                    help="lines: a 'progress step=… sps=…' line every 1,000 steps (a sweep's)")
     return p
@@ -246,12 +235,12 @@ def main(argv=None, *, exits=False):
     args = build_parser().parse_args(argv)
     settings = dict(ALGOS[args.algo])
     if args.learning_starts is not None:
-        if args.learning_starts < 0:
-            return _error("--learning-starts must be >= 0")
         if "learning_starts" not in settings:
             return _error(f"--learning-starts is not a setting of {args.algo}")
         settings["learning_starts"] = args.learning_starts
     if args.net_arch is not None:
+        if len(args.net_arch) > MAX_LAYERS:
+            return _error(f"--net-arch: at most {MAX_LAYERS} widths, got {len(args.net_arch)}")
         settings["net_arch"] = list(args.net_arch)
     from teac_np.bench.peers import missing_modules
 

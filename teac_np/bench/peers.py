@@ -21,7 +21,8 @@ import time
 
 import numpy as np
 
-from teac_np.cli_args import OneLineParser
+from teac_np.cli_args import OneLineParser, count_int, int_in, seed_int
+from teac_np.training.peer_config import LIMITS
 
 PEERS = {"sb3": "stable_baselines3", "sbx": "sbx"}
 INSTALL_HINT = 'pip install -e ".[bench]"'
@@ -286,12 +287,14 @@ def main(argv=None):
     parser = OneLineParser(prog="python -m teac_np.bench.peers",
                            description=__doc__.splitlines()[0])
     parser.add_argument("--peer", choices=sorted(PEERS), required=True)
-    parser.add_argument("--threads", type=int, choices=(1, 2), default=1)
-    parser.add_argument("--steps", type=int, default=2000, help="timed environment steps")
-    parser.add_argument("--learning-starts", type=int, default=1000)
-    parser.add_argument("--warmup", type=int, default=300,
+    parser.add_argument("--threads", type=int_in(1, 2), default=1,
+                        help="torch's (SB3) or XLA's (SBX) threads: 1 or 2")
+    parser.add_argument("--steps", type=count_int, default=2000, help="timed environment steps")
+    parser.add_argument("--learning-starts", type=int_in(0, LIMITS["learning_starts"]),
+                        default=1000)
+    parser.add_argument("--warmup", type=int_in(0, LIMITS["total_steps"]), default=300,
                         help="training steps after learning_starts before the clock starts")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=seed_int, default=0)
     parser.add_argument("--budget", type=float, default=120.0,
                         help="stop the timed part after this many seconds (default 120)")
     args = parser.parse_args(argv)

@@ -17,10 +17,13 @@ import tempfile
 import time
 
 from teac_np.bench.peers import missing_modules
-from teac_np.cli_args import OneLineParser
+from teac_np.cli_args import OneLineParser, int_in, seed_int
+from teac_np.training.ppo_config import LIMITS
 
 ENV_ID = "Hopper-v5"
 N_STEPS = 2048
+# timed rollouts: with the warm-up's, (rollouts + 1) * N_STEPS is the run's total_steps
+rollouts_int = int_in(1, LIMITS["total_steps"] // N_STEPS - 1)
 
 
 def measure_ours(rollouts, seed):
@@ -99,8 +102,9 @@ def main(argv=None):
                            description="env-steps/s of our PPO and SB3's PPO")
     parser.add_argument("--sb3", action="store_true",
                         help="time SB3's PPO alone and print its rate as JSON")
-    parser.add_argument("rollouts", type=int, nargs="?", default=2)
-    parser.add_argument("seed", type=int, nargs="?", default=0)
+    parser.add_argument("rollouts", type=rollouts_int, nargs="?", default=2,
+                        help="timed rollouts of 2,048 steps (default 2)")
+    parser.add_argument("seed", type=seed_int, nargs="?", default=0)
     args = parser.parse_args(argv)
     if args.sb3:
         print(json.dumps({"steps_per_s": measure_sb3(args.rollouts, args.seed)}))

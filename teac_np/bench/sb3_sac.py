@@ -31,7 +31,7 @@ import contextlib
 
 import numpy as np
 
-from teac_np.cli_args import OneLineParser
+from teac_np.cli_args import OneLineParser, count_int
 from teac_np.core.agent import TEACAgent
 from teac_np.training.config import make_config
 
@@ -195,7 +195,8 @@ SETTINGS = {
 def main(argv=None):
     parser = OneLineParser(prog="python -m teac_np.bench.sb3_sac",
                            description=__doc__.splitlines()[0])
-    parser.add_argument("--updates", type=int, default=100)
+    parser.add_argument("--updates", type=count_int, default=100,
+                        help="updates of each side (default 100)")
     args = parser.parse_args(argv)
     marks = (1, args.updates)
     print(f"largest |teac-np - SB3| after {marks[0]} and {marks[1]} updates (float64)")

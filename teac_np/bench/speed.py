@@ -23,9 +23,9 @@ from threadpoolctl import threadpool_info, threadpool_limits
 from teac_np.bench import floor as bench_floor
 from teac_np.bench import peers as bench_peers
 from teac_np.bench import ppo_speed as bench_ppo
-from teac_np.cli_args import OneLineParser
+from teac_np.cli_args import OneLineParser, count_int, int_in, seed_int
 from teac_np.core.agent import TEACAgent
-from teac_np.training.config import SEED_MAX, make_config
+from teac_np.training.config import make_config
 from teac_np.training.envs import ActionScaler
 from teac_np.training.replay import ReplayBuffer
 
@@ -274,49 +274,28 @@ def run_bench(args):
     return 0
 
 
-def _int(text):
-    """``int(text)``, or argparse's "invalid int value" error."""
-    try:
-        return int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"invalid int value: {text!r}") from None
-
-
-def positive_int(text):
-    """An argparse type: an integer >= 1."""
-    value = _int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    return value
-
-
-def seed_int(text):
-    """An argparse type: a seed in 0 .. 2^32 − 1, the seeds every algorithm here takes
-    (numpy's and gymnasium's seeding refuse a negative one with a traceback)."""
-    value = _int(text)
-    if not 0 <= value <= SEED_MAX:
-        raise argparse.ArgumentTypeError(f"must be in 0..{SEED_MAX:,}, got {value}")
-    return value
-
-
 def add_arguments(parser):
     """The ``teac-np bench`` options, on any argparse parser."""
-    parser.add_argument("--steps", type=positive_int, default=2000,
-                        help="timed environment steps per measurement (default 2000)")
+    parser.add_argument("--steps", type=count_int, default=2000,
+                        help="timed environment steps per measurement (default 2000; at most "
+                        "10^12, as a run's total_steps)")
     parser.add_argument("--threads", choices=("1", "2", "both"), default="both",
                         help="BLAS threads (torch threads for SB3, XLA threads for SBX)")
     parser.add_argument("--peers", action=argparse.BooleanOptionalAction, default=True,
                         help="also time SB3 SAC and SBX SAC in subprocesses")
-    parser.add_argument("--seed", type=seed_int, default=0)
+    parser.add_argument("--seed", type=seed_int, default=0, help="seed (0 .. 2^32 - 1)")
     parser.add_argument("--ppo", action=argparse.BooleanOptionalAction, default=True,
                         help="also time our PPO against SB3's PPO (Hopper-v5, 2,048-step "
                         "rollouts and their updates)")
     parser.add_argument("--ppo-only", action="store_true", help="time only the PPO line")
-    parser.add_argument("--ppo-rollouts", type=positive_int, default=2,
-                        help="timed PPO rollouts per side (default 2)")
-    parser.add_argument("--concurrent", type=int, default=None, metavar="N",
-                        help="instead: N teac-np loops at once, then N of each peer at once "
-                        "(one thread each): aggregate and per-process env-steps/s")
+    parser.add_argument("--ppo-rollouts", type=bench_ppo.rollouts_int, default=2,
+                        help="timed PPO rollouts of 2,048 steps per side (default 2; at most "
+                        "10^12 steps in all, as a run's total_steps)")
+    parser.add_argument("--concurrent", type=int_in(1, os.cpu_count() or 1), default=None,
+                        metavar="N", help="instead: N teac-np loops at once, then N of each "
+                        "peer at once (one thread each): aggregate and per-process "
+                        "env-steps/s; N is at most the machine's cores, since more one-thread "
+                        "processes than cores would time their sharing of the cores")
     return parser
 
 
