@@ -19,9 +19,9 @@ import time
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from teac_np.cli_args import OneLineParser
+from teac_np.cli_args import OneLineParser, int_in, seed_int, width_int
 from teac_np.core.agent import TEACAgent
-from teac_np.training.config import make_config
+from teac_np.training.config import LIMITS, check_memory, make_config
 
 PHASES = (
     ("_policies", "π_θ, π_θ̂ forward + sample + log-probs on [s; s']"),
@@ -32,6 +32,7 @@ PHASES = (
     ("_duals", "duals + diagnostics, Eq. 47-49"),
 )
 OBS_DIM, ACT_DIM = 11, 3
+MAX_UPDATES = 1_000_000  # timed updates per setting (three settings): more than a profile needs
 
 
 def make_batches(rng, n, count):
@@ -88,12 +89,19 @@ def time_act(agent, rng, calls=2000):
 def main(argv=None):
     parser = OneLineParser(prog="python scripts/profile_update.py",
                            description=__doc__.splitlines()[0])
-    parser.add_argument("--updates", type=int, default=300)
-    parser.add_argument("--batch", type=int, default=100)
-    parser.add_argument("--hidden", type=int, nargs="+", default=[256, 256])
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--updates", type=int_in(1, MAX_UPDATES), default=300,
+                        help=f"timed updates per setting (default 300; at most {MAX_UPDATES:,})")
+    parser.add_argument("--batch", type=int_in(1, LIMITS["batch_size"]), default=100,
+                        help="minibatch size (default 100; at most 100,000, as a config's)")
+    parser.add_argument("--hidden", type=width_int, nargs="+", default=[256, 256],
+                        help="hidden widths (default 256 256), as a config's hidden")
+    parser.add_argument("--seed", type=seed_int, default=0)
     args = parser.parse_args(argv)
-    config = make_config(hidden=tuple(args.hidden), batch_size=args.batch)
+    try:
+        config = make_config(hidden=tuple(args.hidden), batch_size=args.batch)
+        check_memory(config, OBS_DIM, ACT_DIM, buffer=False)  # the agent's networks
+    except ValueError as exc:  # more layers than a config takes, or than memory holds
+        parser.error(str(exc))
     rng = np.random.default_rng(args.seed)
     batches = make_batches(rng, args.batch, 50)
     print(f"batch {args.batch}, hidden {tuple(args.hidden)}, float32, obs {OBS_DIM}, "

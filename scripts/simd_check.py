@@ -22,7 +22,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from teac_np.cli_args import OneLineParser
+from teac_np.cli_args import OneLineParser, seed_int
 
 ROOT = Path(__file__).resolve().parents[1]
 SETS = {"Figure 1": ROOT / "results" / "figure1_hopper" / "variant=sac",
@@ -54,6 +54,15 @@ def child(seed):
                           "row": row_at(Path(out) / "progress.csv")}))
 
 
+def committed_seeds():
+    """The seeds with a committed run in every one of SETS."""
+    def seeds(path):
+        names = (p.parent.name.removeprefix("seed=") for p in path.glob("seed=*/progress.csv"))
+        return {int(name) for name in names if name.isdigit()}
+
+    return sorted(set.intersection(*(seeds(path) for path in SETS.values())))
+
+
 def run(seed, disable):
     env = {**os.environ, "PYTHONPATH": str(ROOT), "OPENBLAS_CORETYPE": "Haswell",
            "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
@@ -68,9 +77,15 @@ def run(seed, disable):
 def main(argv=None):
     parser = OneLineParser(prog="python scripts/simd_check.py",
                            description=__doc__.splitlines()[0])
-    parser.add_argument("seeds", nargs="*", type=int, default=[0, 1, 2, 3, 4])
-    parser.add_argument("--child", type=int, help=argparse.SUPPRESS)  # one training run
+    parser.add_argument("seeds", nargs="*", type=seed_int, default=[0, 1, 2, 3, 4],
+                        metavar="SEED", help="seeds with a committed run (default 0-4)")
+    parser.add_argument("--child", type=seed_int, help=argparse.SUPPRESS)  # one training run
     args = parser.parse_args(argv)
+    committed = committed_seeds()
+    missing = [s for s in [*args.seeds, args.child] if s is not None and s not in committed]
+    if missing:
+        parser.error(f"argument SEED: no committed run of seed {missing[0]} (committed: "
+                     f"{', '.join(map(str, committed))})")
     if args.child is not None:
         child(args.child)
         return 0

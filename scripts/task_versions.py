@@ -26,7 +26,7 @@ import warnings
 
 import numpy as np
 
-from teac_np.cli_args import OneLineParser
+from teac_np.cli_args import OneLineParser, int_in
 
 VERSIONS = ("Hopper-v4", "Hopper-v5")
 CTRL_COST_WEIGHT = 1e-3  # both versions' default
@@ -193,14 +193,11 @@ def report(terminate, kind, seeds, steps):
 def main(argv=None):
     parser = OneLineParser(prog="python scripts/task_versions.py",
                            description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, default=20, help="reset seeds 0..N-1 (20)")
-    parser.add_argument("--steps", type=int, default=1000,
+    parser.add_argument("--seeds", type=int_in(1, 10_000), default=20,
+                        help="reset seeds 0..N-1 (20; N at most 10,000)")
+    parser.add_argument("--steps", type=int_in(1, 1000), default=1000,
                         help="most steps per episode (1000, the time limit)")
     args = parser.parse_args(argv)
-    if not 1 <= args.seeds <= 10_000:
-        parser.error(f"--seeds must be in 1..10000, got {args.seeds}")
-    if not 1 <= args.steps <= 1000:
-        parser.error(f"--steps must be in 1..1000, got {args.steps}")
     import gymnasium
     import mujoco
 

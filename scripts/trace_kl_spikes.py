@@ -7,7 +7,7 @@ This is how results/teac_seed0_kl_spikes.log was made (STEPS 30000, SEED 0).
 import sys
 import tempfile
 
-from teac_np.cli_args import OneLineParser
+from teac_np.cli_args import OneLineParser, count_int, seed_int
 from teac_np.training import loop as T
 from teac_np.training.config import make_config
 
@@ -36,8 +36,9 @@ def trace(steps, seed):
 def main(argv=None):
     parser = OneLineParser(prog="python scripts/trace_kl_spikes.py",
                            description="replay a TEAC run and print its KL and α spikes")
-    parser.add_argument("steps", type=int, metavar="STEPS", help="environment steps to replay")
-    parser.add_argument("seed", type=int, nargs="?", default=0, metavar="SEED")
+    parser.add_argument("steps", type=count_int, metavar="STEPS",
+                        help="environment steps to replay")
+    parser.add_argument("seed", type=seed_int, nargs="?", default=0, metavar="SEED")
     args = parser.parse_args(argv)
     trace(args.steps, args.seed)
     return 0

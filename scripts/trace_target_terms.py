@@ -29,9 +29,10 @@ import tempfile
 import numpy as np
 
 from teac_np.cli import _config_from_args, build_parser
-from teac_np.cli_args import OneLineParser
+from teac_np.cli_args import OneLineParser, count_int, int_in, seed_int
 from teac_np.core import distributions as dist
 from teac_np.core import losses
+from teac_np.training.config import LIMITS
 from teac_np.training.loop import Trainer, TrainingError
 
 COLUMNS = ("step", "update", "alpha", "beta", "r_mean", "qtar_mean", "qtar_min",
@@ -142,6 +143,7 @@ def export(trace_path, prefix, first, last, block=50):
 
 
 PROG = "python scripts/trace_target_terms.py"
+update_int = int_in(0, LIMITS["total_steps"] * LIMITS["updates_per_step"])  # a run's most
 
 
 def main(argv=None):
@@ -150,21 +152,28 @@ def main(argv=None):
         parser = OneLineParser(prog=f"{PROG} export", description="a trace's updates as CSV")
         parser.add_argument("trace_path", metavar="TRACE.npz")
         parser.add_argument("prefix", metavar="PREFIX")
-        parser.add_argument("first", type=int, metavar="FIRST", help="first update exported")
-        parser.add_argument("last", type=int, metavar="LAST", help="last update exported")
+        parser.add_argument("first", type=update_int, metavar="FIRST",
+                            help="first update exported")
+        parser.add_argument("last", type=update_int, metavar="LAST", help="last update exported")
         args = parser.parse_args(argv[1:])
+        if args.last < args.first:
+            parser.error(f"argument LAST: must be at least FIRST ({args.first:,}), got "
+                         f"{args.last:,}")
         return export(args.trace_path, args.prefix, args.first, args.last)
     parser = OneLineParser(prog=PROG, description="replay a run, recording Eq. 41's terms; "
                            "flags after STEPS are teac-np train's (--target-kl exact)")
     parser.add_argument("out", metavar="OUT.npz")
-    parser.add_argument("seed", type=int, metavar="SEED")
-    parser.add_argument("steps", type=int, metavar="STEPS")
+    parser.add_argument("seed", type=seed_int, metavar="SEED")
+    parser.add_argument("steps", type=count_int, metavar="STEPS")
     args, flags = parser.parse_known_args(argv)  # flags: teac-np train's (--target-kl exact)
     train = build_parser()
     train.prog = PROG  # a flag train does not know is this script's error
-    config = _config_from_args(train.parse_args(["train", "--out", "unused", "--seed",
-                                                 str(args.seed), "--steps", str(args.steps),
-                                                 *flags]))
+    try:
+        config = _config_from_args(train.parse_args(["train", "--out", "unused", "--seed",
+                                                     str(args.seed), "--steps", str(args.steps),
+                                                     *flags]))
+    except ValueError as exc:  # a config field train's flags took but a config refuses
+        parser.error(str(exc))
     table, ended = trace(config, tempfile.mkdtemp(prefix="teac_trace_"))
     np.savez_compressed(args.out, table=table, columns=np.array(COLUMNS), ended=np.array(ended),
                         config=np.array(str(config.to_dict())))
