@@ -396,6 +396,151 @@ def test_every_command_and_script_has_a_bad_command_line_above():
     assert scripts <= {where for _, where, _ in BAD_COMMAND_LINES}
 
 
+# Every integer flag or positional of every command, with its range (cli_args.int_in): one
+# entry (the module or script holding main, argv before the value, argv after it, the
+# argument as its error names it, lowest, highest).
+SEEDS, STEPS = (0, 2**32 - 1), (1, 10**12)
+PEER_TRAIN = ("teac_np.bench.peer_train", ["--algo", "sac", "--out", "r"])
+INT_ARGUMENTS = [
+    (TEAC_NP, ["train", "--out", "r", "--hidden"], [], "--hidden", 1, 8192),
+    (TEAC_NP, ["eval", "ck.npz", "--episodes"], [], "--episodes", 1, 100_000),
+    (TEAC_NP, ["eval", "ck.npz", "--seed"], [], "--seed", *SEEDS),
+    (TEAC_NP, ["bench", "--steps"], [], "--steps", *STEPS),
+    (TEAC_NP, ["bench", "--seed"], [], "--seed", *SEEDS),
+    (TEAC_NP, ["bench", "--ppo-rollouts"], [], "--ppo-rollouts", 1, 10**12 // 2048 - 1),
+    (TEAC_NP, ["bench", "--concurrent"], [], "--concurrent", 1, os.cpu_count() or 1),
+    (TEAC_NP, ["sweep", "s.toml", "--out", "d", "--workers"], [], "--workers", 1, 10_000),
+    ("teac_np.bench.speed", ["--steps"], [], "--steps", *STEPS),
+    ("teac_np.bench.speed", ["--concurrent"], [], "--concurrent", 1, os.cpu_count() or 1),
+    ("teac_np.bench.peers", ["--peer", "sb3", "--threads"], [], "--threads", 1, 2),
+    ("teac_np.bench.peers", ["--peer", "sb3", "--steps"], [], "--steps", *STEPS),
+    ("teac_np.bench.peers", ["--peer", "sb3", "--learning-starts"], [], "--learning-starts",
+     0, 10**12),
+    ("teac_np.bench.peers", ["--peer", "sb3", "--warmup"], [], "--warmup", 0, 10**12),
+    ("teac_np.bench.peers", ["--peer", "sb3", "--seed"], [], "--seed", *SEEDS),
+    ("teac_np.bench.concurrent", ["--worker", "--steps"], [], "--steps", *STEPS),
+    ("teac_np.bench.concurrent", ["--worker", "--seed"], [], "--seed", *SEEDS),
+    ("teac_np.bench.ppo_speed", [], [], "rollouts", 1, 10**12 // 2048 - 1),
+    ("teac_np.bench.ppo_speed", ["2"], [], "seed", *SEEDS),
+    ("teac_np.bench.sb3_sac", ["--updates"], [], "--updates", *STEPS),
+    (PEER_TRAIN[0], [*PEER_TRAIN[1], "--seed"], [], "--seed", *SEEDS),
+    (PEER_TRAIN[0], [*PEER_TRAIN[1], "--steps"], [], "--steps", *STEPS),
+    (PEER_TRAIN[0], [*PEER_TRAIN[1], "--eval-every"], [], "--eval-every", *STEPS),
+    (PEER_TRAIN[0], [*PEER_TRAIN[1], "--eval-episodes"], [], "--eval-episodes", 1, 100_000),
+    (PEER_TRAIN[0], [*PEER_TRAIN[1], "--threads"], [], "--threads", 1, 256),
+    (PEER_TRAIN[0], [*PEER_TRAIN[1], "--learning-starts"], [], "--learning-starts", 0, 10**12),
+    (PEER_TRAIN[0], [*PEER_TRAIN[1], "--net-arch", "16"], [], "--net-arch", 1, 8192),
+    ("scripts/simd_check", ["0"], [], "SEED", *SEEDS),
+    ("scripts/simd_check", ["--child"], [], "--child", *SEEDS),
+    ("scripts/trace_target_terms", ["o.npz"], ["10"], "SEED", *SEEDS),
+    ("scripts/trace_target_terms", ["o.npz", "0"], [], "STEPS", *STEPS),
+    ("scripts/trace_target_terms", ["export", "t.npz", "p"], ["5"], "FIRST", 0, 10**15),
+    ("scripts/trace_target_terms", ["export", "t.npz", "p", "0"], [], "LAST", 0, 10**15),
+    ("scripts/trace_kl_spikes", [], [], "STEPS", *STEPS),
+    ("scripts/trace_kl_spikes", ["10"], [], "SEED", *SEEDS),
+    ("scripts/task_versions", ["--seeds"], [], "--seeds", 1, 10_000),
+    ("scripts/task_versions", ["--steps"], [], "--steps", 1, 1000),
+    ("scripts/profile_update", ["--updates"], [], "--updates", 1, 1_000_000),
+    ("scripts/profile_update", ["--batch"], [], "--batch", 1, 100_000),
+    ("scripts/profile_update", ["--hidden"], [], "--hidden", 1, 8192),
+    ("scripts/profile_update", ["--seed"], [], "--seed", *SEEDS),
+]
+INT_CASES = [(where, [*before, value, *after], name, words)
+             for where, before, after, name, low, high in INT_ARGUMENTS
+             for value, words in ((str(low - 1), f"must be in {low:,}..{high:,}, got {low - 1}"),
+                                  (str(high + 1), f"must be in {low:,}..{high:,}, got {high + 1}"),
+                                  ("abc", "invalid int value: 'abc'"))]
+
+
+def _exit_code_of(main, argv):
+    """``main(argv)``'s exit code, whether it returns it or raises SystemExit."""
+    try:
+        return main(argv)
+    except SystemExit as stop:
+        return stop.code
+
+
+class Parsed(Exception):
+    """A command line parsed without an error (its command is then not run)."""
+
+
+@pytest.fixture
+def parse_only(monkeypatch):
+    """OneLineParser's parse_args and an outer parse_known_args raise Parsed where they
+    would return, so that a value a broken range lets through starts no work."""
+    from teac_np.cli_args import OneLineParser
+
+    depth = [0]  # calls of the two open now
+
+    def nested(method):
+        def call(self, *args, **kwargs):
+            depth[0] += 1
+            try:
+                result = method(self, *args, **kwargs)
+            finally:
+                depth[0] -= 1
+            if depth[0] == 0:  # argparse's parse_args calls parse_known_args inside
+                raise Parsed(args)
+            return result
+        return call
+
+    for name in ("parse_args", "parse_known_args"):
+        monkeypatch.setattr(OneLineParser, name, nested(getattr(OneLineParser, name)))
+
+
+@pytest.mark.parametrize("where, argv, name, words", INT_CASES,
+                         ids=[f"{w}:{' '.join(a)}" for w, a, _, _ in INT_CASES])
+def test_an_int_argument_out_of_its_range_is_one_line_naming_it(
+        capsys, tmp_path, monkeypatch, parse_only, where, argv, name, words):
+    """One below the lowest, one above the highest and a word: argparse's own type=int took
+    any integer, so --workers 10**13 or --concurrent 10**6 started work and a negative
+    --updates or --seed ended in a traceback."""
+    monkeypatch.chdir(tmp_path)
+    try:
+        code = _exit_code_of(_main_of(where), argv)
+    except Parsed:
+        pytest.fail(f"{where} {' '.join(argv)}: accepted")
+    err = capsys.readouterr().err
+    assert_one_line_error(code, err, f"argument {name}: {words}")
+
+
+@pytest.mark.parametrize("where, argv, words", [
+    ("scripts/simd_check", ["7"], "argument SEED: no committed run of seed 7"),
+    (PEER_TRAIN[0], [*PEER_TRAIN[1], "--net-arch", *["8"] * 17],
+     "--net-arch: at most 16 widths, got 17"),
+    ("scripts/profile_update", ["--hidden", *["8"] * 17], "hidden must be at most 16 layers"),
+    ("scripts/trace_target_terms", ["export", "t.npz", "p", "5", "4"],
+     "argument LAST: must be at least FIRST (5), got 4"),
+    ("scripts/trace_target_terms", ["o.npz", "0", "10", "--batch-size", "0"],
+     "batch_size must be a finite number > 0, got 0"),
+])
+def test_integers_each_in_range_but_wrong_together_are_one_line(capsys, tmp_path, monkeypatch,
+                                                                where, argv, words):
+    """What each flag's range cannot say: a seed with no committed run (it was
+    simd_check's FileNotFoundError), more layers than a config takes (peer_train built a
+    network of any depth; profile_update's make_config raised), LAST before FIRST, a train
+    field a config refuses (trace_target_terms' make_config raised)."""
+    from teac_np.bench import peer_train
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(peer_train, "train_peer", lambda *a: pytest.fail("a peer run started"))
+    code = _exit_code_of(_main_of(where), argv)
+    assert_one_line_error(code, capsys.readouterr().err, words)
+
+
+def test_no_integer_argument_is_a_bare_int():
+    """A ``type=int`` takes any integer; every integer flag takes a range from cli_args."""
+    from pathlib import Path
+
+    root = Path(__file__).parents[1]
+    files = [*(root / "teac_np").rglob("*.py"), *(root / "scripts").glob("*.py"),
+             *(root / "docs").glob("*.py")]
+    bare = [f"{p.relative_to(root)}:{n}" for p in files
+            for n, line in enumerate(p.read_text().splitlines(), 1)
+            if re.search(r"type=int\b", line)]
+    assert not bare, bare
+
+
 @pytest.mark.parametrize("text, words", [
     (None, "no such file"),
     ("{", "not a sweep record"),
