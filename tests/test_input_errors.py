@@ -643,8 +643,35 @@ def test_integers_each_in_range_but_wrong_together_are_one_line(capsys, tmp_path
     assert_one_line_error(code, capsys.readouterr().err, words)
 
 
+@pytest.mark.parametrize("text, words", [
+    ("-1", "must be above 0 and at most 31,536,000 seconds, got -1"),
+    ("0", "must be above 0 and at most 31,536,000 seconds, got 0"),
+    ("nan", "must be above 0 and at most 31,536,000 seconds, got nan"),
+    ("inf", "must be above 0 and at most 31,536,000 seconds, got inf"),
+    ("1e9", "must be above 0 and at most 31,536,000 seconds, got 1e9"),
+    ("abc", "invalid number of seconds: 'abc'"),
+])
+def test_a_time_budget_out_of_its_range_is_one_line_naming_it(capsys, parse_only, text,
+                                                               words):
+    """bench.peers' --budget: a negative, zero, NaN or infinite budget would time nothing
+    or never stop."""
+    try:
+        code = _exit_code_of(_main_of("teac_np.bench.peers"),
+                             ["--peer", "sb3", "--budget", text])
+    except Parsed:
+        pytest.fail(f"--budget {text}: accepted")
+    assert_one_line_error(code, capsys.readouterr().err, f"argument --budget: {words}")
+
+
+def test_a_legal_time_budget_parses(parse_only):
+    """The default and any time in range pass the type."""
+    with pytest.raises(Parsed):
+        _main_of("teac_np.bench.peers")(["--peer", "sb3", "--budget", "0.5"])
+
+
 def test_no_integer_argument_is_a_bare_int():
-    """A ``type=int`` takes any integer; every integer flag takes a range from cli_args."""
+    """A ``type=int`` or ``type=float`` takes any number; every numeric flag takes a range
+    from cli_args."""
     from pathlib import Path
 
     root = Path(__file__).parents[1]
@@ -652,7 +679,7 @@ def test_no_integer_argument_is_a_bare_int():
              *(root / "docs").glob("*.py")]
     bare = [f"{p.relative_to(root)}:{n}" for p in files
             for n, line in enumerate(p.read_text().splitlines(), 1)
-            if re.search(r"type=int\b", line)]
+            if re.search(r"(?<!d)type=(int|float)\b", line)]
     assert not bare, bare
 
 
@@ -813,3 +840,19 @@ def test_collect_sweep_refuses_a_link_or_a_special_file_and_copies_nothing(
     err = capsys.readouterr().err
     assert_one_line_error(code, err, f"{sweep / part}: {words.format(target=target)}")
     assert not dest.exists()
+
+
+@pytest.mark.parametrize("buffer", [True, False])
+def test_check_memory_names_what_it_counted(buffer):
+    """A config too large for the machine is refused naming what was counted: the buffer
+    and the networks for training, the networks alone for evaluation (``buffer=False``)."""
+    from teac_np.training.config import check_memory, make_config
+
+    config = make_config(hidden=(8192,) * 16)
+    with pytest.raises(ValueError) as refused:
+        check_memory(config, 11, 3, available=2**30, buffer=buffer)
+    message = str(refused.value)
+    assert ("buffer_size=1,000,000 and hidden=[8192" in message) is buffer, message
+    assert message.startswith("buffer_size" if buffer else "hidden=[8192, "), message
+    assert "GiB, more than this machine's 1.0 GiB" in message, message
+    check_memory(make_config(), 11, 3, available=2**40, buffer=buffer)  # fits: no error

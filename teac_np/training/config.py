@@ -263,19 +263,19 @@ def check_memory(config, obs_dim, act_dim, available=None, buffer=True):
     copies of each network's parameters (live, old or target, Adam's m and v, gradients).
     """
     item = 8 if config.dtype == "float64" else 4
-    buffer = buffer * config.buffer_size * (2 * obs_dim + act_dim + 2) * item
+    buffer_bytes = buffer * config.buffer_size * (2 * obs_dim + act_dim + 2) * item
     widths = list(config.hidden)
     actor = sum(a * b + b for a, b in zip([obs_dim, *widths], [*widths, 2 * act_dim],
                                           strict=True))
     critic = 2 * sum(a * b + b for a, b in zip([obs_dim + act_dim, *widths], [*widths, 1],
                                                strict=True))
-    need = buffer + 10 * (actor + critic) * item
+    need = buffer_bytes + 10 * (actor + critic) * item
     if available is None:
         available = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
     if need > available:
-        raise ValueError(f"buffer_size={config.buffer_size:,} and hidden={list(config.hidden)} "
-                         f"need about {need / 2**30:.1f} GiB, more than this machine's "
-                         f"{available / 2**30:.1f} GiB")
+        what = f"buffer_size={config.buffer_size:,} and " if buffer else ""
+        raise ValueError(f"{what}hidden={list(config.hidden)} need about {need / 2**30:.1f} "
+                         f"GiB, more than this machine's {available / 2**30:.1f} GiB")
 
 
 SEED_MAX = 2**32 - 1  # the seeds every algorithm here takes (SB3's too): 0 .. 2^32 - 1
