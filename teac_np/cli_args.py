@@ -77,6 +77,19 @@ def int_in(low, high):
     return parse
 
 
+def seconds(text):
+    """An argparse type: a time in seconds, a finite number above 0 and at most a year."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid number of seconds: {text!r}") from None
+    if not 0 < value <= YEAR_S:
+        raise argparse.ArgumentTypeError(f"must be above 0 and at most {YEAR_S:,} seconds, "
+                                         f"got {text}")
+    return value
+
+
+YEAR_S = 365 * 24 * 3600
 seed_int = int_in(0, SEED_MAX)  # a seed, as every algorithm here takes one
 count_int = int_in(1, LIMITS["total_steps"])  # steps, updates or rollouts: at most a run's steps
 episodes_int = int_in(1, LIMITS["eval_episodes"])  # evaluation episodes, as a config's

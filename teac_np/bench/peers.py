@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-from teac_np.cli_args import OneLineParser, count_int, int_in, seed_int
+from teac_np.cli_args import OneLineParser, count_int, int_in, seconds, seed_int
 from teac_np.training.peer_config import LIMITS
 
 PEERS = {"sb3": "stable_baselines3", "sbx": "sbx"}
@@ -295,7 +295,7 @@ def main(argv=None):
     parser.add_argument("--warmup", type=int_in(0, LIMITS["total_steps"]), default=300,
                         help="training steps after learning_starts before the clock starts")
     parser.add_argument("--seed", type=seed_int, default=0)
-    parser.add_argument("--budget", type=float, default=120.0,
+    parser.add_argument("--budget", type=seconds, default=120.0,
                         help="stop the timed part after this many seconds (default 120)")
     args = parser.parse_args(argv)
     missing = missing_modules(args.peer)
