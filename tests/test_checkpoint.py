@@ -132,6 +132,34 @@ def test_file_without_metadata_is_not_a_checkpoint(tmp_path):
         checkpoint.load(path)
 
 
+def test_read_arrays_reads_a_plain_npz_and_names_the_file_as_its_caller_does(tmp_path):
+    """A file of np.savez (no metadata) reads under a checkpoint's checks; its errors call it
+    what the caller said, and a checkpoint's still call it a checkpoint."""
+    path = tmp_path / "plain.npz"
+    arrays = {"w": np.arange(6.0).reshape(2, 3), "n": np.array(4), "text": np.array("x")}
+    np.savez(path, **arrays)
+    loaded = checkpoint.read_arrays(path, what="trace file")
+    assert sorted(loaded) == sorted(arrays)
+    for key, value in arrays.items():
+        np.testing.assert_array_equal(loaded[key], value)
+        assert loaded[key].dtype == value.dtype
+    with pytest.raises(CheckpointError) as refused:
+        checkpoint.read_arrays(path, what="trace file", max_members=2)
+    assert str(refused.value) == (f"{path} is not a readable trace file (truncated or "
+                                  "corrupt): 3 members (at most 2)")
+    none = tmp_path / "none.npz"
+    for read, what in ((lambda p: checkpoint.read_arrays(p, what="trace file"), "trace file"),
+                       (checkpoint.load, "checkpoint")):
+        with pytest.raises(CheckpointError) as refused:
+            read(none)
+        assert str(refused.value) == f"no {what} at {none}"
+        path.write_bytes(path.read_bytes()[:-30])  # the zip's directory cut off
+        with pytest.raises(CheckpointError) as refused:
+            read(path)
+        assert str(refused.value).startswith(f"{path} is not a readable {what} (truncated or "
+                                             "corrupt): BadZipFile"), refused.value
+
+
 def test_another_environments_checkpoint_is_refused_naming_the_shape(tmp_path, pendulum_run):
     """InvertedPendulum-v5 (4-d state, 1-d action) arrays restored into a Hopper-v5 run."""
     arrays, _ = checkpoint.load(pendulum_run / "checkpoint.npz")

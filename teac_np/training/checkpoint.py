@@ -25,6 +25,10 @@ file's size an upper bound on what loading it can allocate.
 
 What the arrays read must then be (shapes, dtypes, finite values, each value in its range) is
 checked by ``checkpoint_checks``, whose names this module re-exports.
+
+:func:`read_arrays` reads any other plain ``.npz`` of numbers and text (a reference file of
+``scripts/reference_arrays.py``, a trace of ``scripts/trace_target_terms.py``) the same way:
+it needs no metadata, and its messages call the file what its caller reads it as.
 """
 
 from __future__ import annotations
@@ -114,30 +118,35 @@ def save(path, arrays, meta):
         raise
 
 
-def _corrupt(path, why):
-    return CheckpointError(f"{path} is not a readable checkpoint (truncated or corrupt): {why}")
+class _Unreadable(Exception):
+    """Why an archive is broken; :func:`_reading` makes it a :class:`CheckpointError` that
+    calls the file what its caller reads it as."""
 
 
-def _directory(zf, path, size):
+def _corrupt(path, why, what):
+    return CheckpointError(f"{path} is not a readable {what} (truncated or corrupt): {why}")
+
+
+def _directory(zf, path, size, max_members=MAX_MEMBERS):
     """The archive's members by array name, after the checks that need no data."""
     infos = zf.infolist()
-    if len(infos) > MAX_MEMBERS:
-        raise _corrupt(path, f"{len(infos)} members (at most {MAX_MEMBERS})")
+    if len(infos) > max_members:
+        raise _Unreadable(f"{len(infos)} members (at most {max_members})")
     members, total = {}, 0
     for info in infos:
         name = info.filename
         if not name.endswith(".npy") or info.is_dir() or info.flag_bits & 0x1:
-            raise _corrupt(path, f"member {name!r} is not a plain .npy array")
+            raise _Unreadable(f"member {name!r} is not a plain .npy array")
         if info.compress_type != zipfile.ZIP_STORED or info.compress_size != info.file_size:
             raise CheckpointError(f"{path}: member {name!r} is compressed; teac-np writes "
                                   "uncompressed members, and a compressed one could expand "
                                   "without bound, so it is not read")
         if name[:-4] in members:
-            raise _corrupt(path, f"member {name!r} appears twice")
+            raise _Unreadable(f"member {name!r} appears twice")
         members[name[:-4]] = info
         total += info.file_size
     if total > size:
-        raise _corrupt(path, f"members declare {total} bytes in a {size}-byte file")
+        raise _Unreadable(f"members declare {total} bytes in a {size}-byte file")
     return {key: (info, *_header(zf, info, path, key)) for key, info in members.items()}
 
 
@@ -150,7 +159,7 @@ def _header(zf, info, path, key):
         elif version == (2, 0):
             shape, fortran, dtype = npy.read_array_header_2_0(fh)
         else:
-            raise _corrupt(path, f"{key} has .npy version {version}")
+            raise _Unreadable(f"{key} has .npy version {version}")
         offset = fh.tell()
     if dtype.hasobject:
         raise CheckpointError(f"{path} holds pickled or object data, which is never loaded "
@@ -161,8 +170,8 @@ def _header(zf, info, path, key):
         raise CheckpointError(f"{path}: {key} has unsupported dtype {dtype} {shape}")
     nbytes = int(np.prod(shape, dtype=object)) * dtype.itemsize
     if nbytes != info.file_size - offset:
-        raise _corrupt(path, f"{key} declares {shape} {dtype} ({nbytes} bytes) but holds "
-                             f"{info.file_size - offset}")
+        raise _Unreadable(f"{key} declares {shape} {dtype} ({nbytes} bytes) but holds "
+                          f"{info.file_size - offset}")
     return shape, fortran, dtype, offset
 
 
@@ -187,18 +196,18 @@ def _read_member(zf, member, path, key, expected=None, max_chars=MAX_TEXT_CHARS,
         while done < nbytes:
             got = fh.readinto(view[done:done + (1 << 20)])
             if not got:
-                raise _corrupt(path, f"{key} ends early")
+                raise _Unreadable(f"{key} ends early")
             done += got
         if fh.read(1):  # also makes zipfile check the member's CRC
-            raise _corrupt(path, f"{key} has trailing data")
+            raise _Unreadable(f"{key} has trailing data")
     data = raw.view(dtype)
     return data.reshape(shape[::-1]).T if fortran else data.reshape(shape)
 
 
-def _open(path):
+def _open(path, what):
     path = Path(path)
     if not path.is_file():
-        raise CheckpointError(f"no checkpoint at {path}")
+        raise CheckpointError(f"no {what} at {path}")
     with open(path, "rb") as fh:
         magic = fh.read(4)
     if magic[:1] == b"\x80":
@@ -209,17 +218,25 @@ def _open(path):
     return path
 
 
+def _reading(path, what, read, *args, **kwargs):
+    """``read(path, zipfile, ...)`` on the archive at ``path``; a missing, pickled or broken
+    file is a one-line CheckpointError calling it a ``what`` ("checkpoint", "trace file")."""
+    path = _open(path, what)
+    try:
+        with zipfile.ZipFile(path) as zf:
+            return read(path, zf, *args, **kwargs)
+    except _Unreadable as exc:
+        raise _corrupt(path, str(exc), what) from None
+    except (OSError, zipfile.BadZipFile, EOFError, ValueError, OverflowError) as exc:
+        if isinstance(exc, CheckpointError):
+            raise
+        raise _corrupt(path, f"{type(exc).__name__}: {exc}", what) from exc
+
+
 def _guarded(fn):
-    """Run ``fn(path, zipfile)``, turning a broken archive into a CheckpointError."""
+    """``fn(path, zipfile, ...)`` as ``f(path, ...)``, reading a checkpoint (:func:`_reading`)."""
     def wrapper(path, *args, **kwargs):
-        path = _open(path)
-        try:
-            with zipfile.ZipFile(path) as zf:
-                return fn(path, zf, *args, **kwargs)
-        except (OSError, zipfile.BadZipFile, EOFError, ValueError, OverflowError) as exc:
-            if isinstance(exc, CheckpointError):
-                raise
-            raise _corrupt(path, f"{type(exc).__name__}: {exc}") from exc
+        return _reading(path, "checkpoint", fn, *args, **kwargs)
     wrapper.__doc__ = fn.__doc__
     return wrapper
 
@@ -270,3 +287,20 @@ def load(path, zf, expected=None, skip=()):
         shape = None if ref is None else spec_shape(ref)
         arrays[key] = _read_member(zf, members[key], path, key, shape, ref=ref)
     return arrays, meta
+
+
+def _every_member(path, zf, max_members):
+    members = _directory(zf, path, os.path.getsize(path), max_members)
+    return {key: _read_member(zf, member, path, key) for key, member in members.items()}
+
+
+def read_arrays(path, what=".npz file", max_members=MAX_MEMBERS):
+    """Every array of a plain ``.npz`` (what ``numpy.savez`` writes; no metadata needed), as
+    ``{name: array}``, read with a checkpoint's checks: no pickle, no compressed member, each
+    member a number array or a text scalar whose declared size is the size it holds.
+
+    ``what`` names the file in messages ("no trace file at PATH", "PATH is not a readable
+    trace file (truncated or corrupt): ..."); ``max_members`` bounds how many arrays it may
+    hold. Raises :class:`CheckpointError`, one line naming the file.
+    """
+    return _reading(path, what, _every_member, max_members)
