@@ -47,15 +47,15 @@ def trace(config, out_dir):
     sample, log_prob_from_u = dist.sample, dist.log_prob_from_u
     critic_target, exact_target = losses.critic_target, losses.critic_target_exact_kl
 
-    def sample_spy(mu, log_std, xi, squash=True):
-        out = sample(mu, log_std, xi, squash)
+    def sample_spy(mu, log_std, xi, *rest):  # rest: squash, eps
+        out = sample(mu, log_std, xi, *rest)
         if "mu" not in stash:  # the update's first call: π_θ on [s; s']
             stash.update(mu=mu, log_std=log_std, logp=out[2])
         return out
 
-    def old_spy(u, mu, log_std, squash=True):
+    def old_spy(u, mu, log_std, *rest):  # rest: squash, eps
         # dist.sample calls this too (with π_θ); π_θ̂'s call is the update's last before Eq. 41
-        out = log_prob_from_u(u, mu, log_std, squash)
+        out = log_prob_from_u(u, mu, log_std, *rest)
         stash.update(mu_old=mu, log_std_old=log_std, logp_old=out)
         return out
 
