@@ -10,6 +10,11 @@ critic loss and its gradient norm, the smallest of the ``_min`` columns, the mea
 rest); ``results/divergence_candidates/trace_paper_seed0_*.csv`` are ``export … 24380
 24460`` of a replay of seed 0 to step 25,500.
 
+A trace is an uncompressed ``.npz`` (:func:`write_trace`): ``table`` (one float64 row per
+update, one column per name of ``COLUMNS``), ``columns`` (those names as one text), ``ended``
+and ``config`` (text). ``export`` reads it as untrusted (``checkpoint.read_arrays``): a file
+that is not such a trace is one line naming it.
+
 Extra flags are ``teac-np train`` config fields (``--target-kl exact``). Per update it
 records the batch statistics of r, Q_tar, −(α+β) log π_θ(a'|s'), +α log π_θ̂(a'|s'), the
 per-sample log-ratio log π_θ(a'|s') − log π_θ̂(a'|s') (its largest value and largest
@@ -32,9 +37,12 @@ from teac_np.cli import _config_from_args, build_parser
 from teac_np.cli_args import OneLineParser, count_int, int_in, seed_int
 from teac_np.core import distributions as dist
 from teac_np.core import losses
+from teac_np.training.checkpoint import check_range, read_arrays
 from teac_np.training.config import LIMITS
 from teac_np.training.loop import Trainer, TrainingError
 
+UPDATE_MAX = LIMITS["total_steps"] * LIMITS["updates_per_step"]  # a run's most updates
+update_int = int_in(0, UPDATE_MAX)
 COLUMNS = ("step", "update", "alpha", "beta", "r_mean", "qtar_mean", "qtar_min",
            "ent_term_mean", "ent_term_min", "old_term_mean", "old_term_max", "logratio_mean",
            "logratio_max", "logratio_absmax", "kl_s2_mean", "kl_s2_max", "y_mean", "y_min",
@@ -109,7 +117,48 @@ def trace(config, out_dir):
     finally:
         dist.sample, dist.log_prob_from_u = sample, log_prob_from_u
         losses.critic_target, losses.critic_target_exact_kl = critic_target, exact_target
-    return np.array(rows, dtype=np.float64), ended
+    return np.array(rows, dtype=np.float64).reshape(-1, len(COLUMNS)), ended  # (updates, 23)
+
+
+def write_trace(out, table, ended, config):
+    """Write a trace to ``out`` (``numpy.savez``'s, uncompressed, so that
+    ``checkpoint.read_arrays`` reads it): ``table`` as it is, ``COLUMNS`` joined by spaces,
+    ``ended`` and ``config`` as text."""
+    np.savez(out, table=table, columns=np.array(" ".join(COLUMNS)), ended=np.array(ended),
+             config=np.array(config))
+
+
+def _column_difference(names):
+    if len(names) != len(COLUMNS):
+        return f"{len(names)} names, this script has {len(COLUMNS)}"
+    i = next(i for i, (a, b) in enumerate(zip(names, COLUMNS, strict=True)) if a != b)
+    return f"column {i} is {names[i][:40]!r}, this script's is {COLUMNS[i]!r}"
+
+
+def read_trace(path):
+    """The table of the trace at ``path``, ``(updates, len(COLUMNS))`` float64, or a
+    ValueError naming the file and what is wrong: not a trace :func:`write_trace` wrote, or
+    columns other than ``COLUMNS``, or a step or update count that is not a whole number in
+    range (the other columns may hold NaN: a run that ended on one)."""
+    arrays = read_arrays(path, what="trace file")
+    for key in ("table", "columns"):
+        if key not in arrays:
+            raise ValueError(f"{path} has no {key} (a trace holds table, columns, ended and "
+                             "config)")
+    columns, table = arrays["columns"], arrays["table"]
+    if columns.dtype.kind != "U" or columns.ndim != 0:
+        raise ValueError(f"{path}: columns is {columns.dtype} {columns.shape}, not a text")
+    names = str(columns).split()
+    if names != list(COLUMNS):
+        raise ValueError(f"{path}: its columns are not this script's ({_column_difference(names)}"
+                         "); a trace of another version of it")
+    if table.dtype != np.float64 or table.shape[1:] != (len(COLUMNS),):
+        raise ValueError(f"{path}: table is {table.dtype} {table.shape}, expected float64 "
+                         f"(updates, {len(COLUMNS)})")
+    for name, high in (("step", LIMITS["total_steps"]), ("update", UPDATE_MAX)):
+        check_range(table[:, COLUMNS.index(name)], f"table's {name}", path, 0, high,
+                    integral=True)
+    return table
 
 
 def _write_csv(path, table):
@@ -122,7 +171,9 @@ def _write_csv(path, table):
 
 
 def export(trace_path, prefix, first, last, block=50):
-    table = np.load(trace_path)["table"]
+    """Write ``PREFIX_spike.csv`` and ``PREFIX_blocks.csv`` (the module's docstring) from the
+    trace at ``trace_path``; a ValueError (:func:`read_trace`) or an OSError (a CSV) if not."""
+    table = read_trace(trace_path)
     update = table[:, COLUMNS.index("update")]
     _write_csv(f"{prefix}_spike.csv", table[(update >= first) & (update <= last)])
     rows = []
@@ -143,7 +194,6 @@ def export(trace_path, prefix, first, last, block=50):
 
 
 PROG = "python scripts/trace_target_terms.py"
-update_int = int_in(0, LIMITS["total_steps"] * LIMITS["updates_per_step"])  # a run's most
 
 
 def main(argv=None):
@@ -159,7 +209,12 @@ def main(argv=None):
         if args.last < args.first:
             parser.error(f"argument LAST: must be at least FIRST ({args.first:,}), got "
                          f"{args.last:,}")
-        return export(args.trace_path, args.prefix, args.first, args.last)
+        try:
+            return export(args.trace_path, args.prefix, args.first, args.last)
+        except ValueError as exc:  # the trace (read_trace's one line)
+            parser.error(str(exc))
+        except OSError as exc:  # a CSV
+            parser.error(f"{exc.filename}: cannot write it ({exc.strerror})")
     parser = OneLineParser(prog=PROG, description="replay a run, recording Eq. 41's terms; "
                            "flags after STEPS are teac-np train's (--target-kl exact)")
     parser.add_argument("out", metavar="OUT.npz")
@@ -175,8 +230,10 @@ def main(argv=None):
     except ValueError as exc:  # a config field train's flags took but a config refuses
         parser.error(str(exc))
     table, ended = trace(config, tempfile.mkdtemp(prefix="teac_trace_"))
-    np.savez_compressed(args.out, table=table, columns=np.array(COLUMNS), ended=np.array(ended),
-                        config=np.array(str(config.to_dict())))
+    try:
+        write_trace(args.out, table, ended, str(config.to_dict()))
+    except OSError as exc:
+        parser.error(f"{exc.filename or args.out}: cannot write it ({exc.strerror})")
     print(f"{args.out}: {len(table)} updates; {ended}")
 
 

@@ -8,13 +8,17 @@ from __future__ import annotations
 import importlib
 import json
 import os
+import pickle
 import re
+import zipfile
 from pathlib import Path
 
 import numpy as np
 import pytest
 import test_run_integrity
-from test_hostile_files import TINY_PENDULUM, assert_one_line_error, run_cli
+from helpers_zip import deflate_bomb, npy_header, stored, write_zip
+from test_checkpoint import Payload
+from test_hostile_files import TINY_PENDULUM, _npy, assert_one_line_error, run_cli
 
 from teac_np import cli
 from teac_np.training import checkpoint
@@ -708,6 +712,24 @@ def test_collect_sweep_refuses_a_bad_record_in_one_line_and_writes_nothing(
     assert not (tmp_path / "dest").exists() and not (tmp_path / "outside").exists()
 
 
+def _hostile_npz(path, content, marker):
+    """Write ``content`` at ``path``: bytes, a named case, or nothing (None). A pickle's
+    payload would create ``marker`` if it were ever unpickled."""
+    if content == "one array":
+        with open(path, "wb") as fh:
+            np.save(fh, np.zeros(3))
+    elif content == "objects":
+        np.savez(path, fine=np.zeros(2), bad=np.array([Payload(marker)], dtype=object))
+    elif content == "pickle":
+        path.write_bytes(pickle.dumps({"table": Payload(marker)}))
+    elif content == "compressed":  # 64 MiB of zeros in a 64 kB file
+        data, crc, size = deflate_bomb(npy_header(np.float64, (1 << 23,)), 1 << 26)
+        write_zip(path, [stored("fine.npy", _npy(np.zeros(2))),
+                         ("bomb.npy", data, zipfile.ZIP_DEFLATED, crc, size)])
+    elif content is not None:
+        path.write_bytes(content)
+
+
 @pytest.mark.parametrize("content, words", [
     (None, "No such file"),
     (b"not a zip", "not a .npz"),
@@ -729,6 +751,88 @@ def test_reference_arrays_compare_refuses_an_unreadable_file_in_one_line(
         ref.write_bytes(content)
     code = load_script("reference_arrays").main(["compare", str(ref)])
     assert_one_line_error(code, capsys.readouterr().err, str(ref), words)
+
+
+def _trace_table(rows=4):
+    """A trace's table: (rows, 23) float64, steps 2, 4, ... and updates 1, 2, ..."""
+    from helpers_scripts import load_script
+
+    columns = load_script("trace_target_terms").COLUMNS
+    table = np.linspace(-1, 1, rows * len(columns)).reshape(rows, len(columns))
+    table[:, :2] = np.arange(1, rows + 1)[:, None] * [2, 1]
+    table[-1, columns.index("critic_loss")] = np.nan  # a run that ended on a NaN
+    return table
+
+
+def _hostile_trace(path, case, marker):
+    from helpers_scripts import load_script
+
+    script = load_script("trace_target_terms")
+    table, names = _trace_table(), " ".join(script.COLUMNS)
+    fields = {"no table": dict(columns=names), "1-D table": dict(table=table[0], columns=names),
+              "22 columns": dict(table=table[:, :-1], columns=names),
+              "float32 table": dict(table=table.astype(np.float32), columns=names),
+              "renamed column": dict(table=table, columns=names.replace("beta", "eta")),
+              "22 names": dict(table=table, columns=names.removesuffix(" kl_exact")),
+              "NaN update": dict(table=np.where(np.arange(23) == 1, np.nan, table),
+                                 columns=names),
+              "no columns": dict(table=table), "numeric columns": dict(table=table, columns=23)}
+    if case in fields:
+        np.savez(path, **fields[case])
+    elif case == "compressed":  # what the script wrote before its traces were read safely
+        np.savez_compressed(path, table=table, columns=names)
+    else:
+        _hostile_npz(path, case, marker)
+
+
+@pytest.mark.parametrize("case, words", [
+    (None, "no trace file at {path}"),
+    (b"not a zip", "{path} is not an .npz archive (truncated or corrupt)"),
+    (b"PK\x03\x04garbage", "{path} is not a readable trace file (truncated or corrupt)"),
+    ("pickle", "{path} holds pickled data, which is never loaded"),
+    ("objects", "{path} holds pickled or object data, which is never loaded"),
+    ("compressed", "{path}: member 'table.npy' is compressed"),
+    ("no table", "{path} has no table (a trace holds table, columns, ended and config)"),
+    ("no columns", "{path} has no columns"),
+    ("numeric columns", "{path}: columns is int64 (), not a text"),
+    ("1-D table", "{path}: table is float64 (23,), expected float64 (updates, 23)"),
+    ("22 columns", "{path}: table is float64 (4, 22), expected float64 (updates, 23)"),
+    ("float32 table", "{path}: table is float32 (4, 23), expected float64 (updates, 23)"),
+    ("renamed column", "{path}: its columns are not this script's (column 3 is 'eta', this "
+                       "script's is 'beta')"),
+    ("22 names", "{path}: its columns are not this script's (22 names, this script has 23)"),
+    ("NaN update", "{path}: table's update[0] = nan is out of range: must be a whole number"),
+])
+def test_trace_export_refuses_a_file_that_is_not_a_trace_in_one_line(capsys, tmp_path, case,
+                                                                     words):
+    from helpers_scripts import load_script
+
+    path, marker, prefix = tmp_path / "trace.npz", tmp_path / "marker", tmp_path / "out"
+    _hostile_trace(path, case, marker)
+    main = load_script("trace_target_terms").main
+    code = _exit_code_of(main, ["export", str(path), str(prefix), "0", "10"])
+    assert_one_line_error(code, capsys.readouterr().err, words.format(path=path))
+    assert not marker.exists() and not list(tmp_path.glob("out_*"))
+
+
+def test_trace_export_reads_what_the_replay_writes(capsys, tmp_path):
+    """write_trace's file (what a replay ends with) exports: the spike rows FIRST..LAST, and
+    unwritable CSVs are one line."""
+    from helpers_scripts import load_script
+
+    script = load_script("trace_target_terms")
+    table = _trace_table(rows=120)
+    script.write_trace(tmp_path / "trace.npz", table, "finished", "{}")
+    argv = ["export", str(tmp_path / "trace.npz"), str(tmp_path / "out"), "3", "5"]
+    assert _exit_code_of(script.main, argv) is None
+    spike = (tmp_path / "out_spike.csv").read_text().splitlines()
+    assert spike[0] == ",".join(script.COLUMNS)
+    assert [row.split(",")[:2] for row in spike[1:]] == [["6", "3"], ["8", "4"], ["10", "5"]]
+    blocks = (tmp_path / "out_blocks.csv").read_text().splitlines()
+    assert len(blocks) == 1 + 120 // 50 and blocks[2].split(",")[:2] == ["200", "100"]
+    argv[2] = str(tmp_path / "none" / "out")
+    assert_one_line_error(_exit_code_of(script.main, argv), capsys.readouterr().err,
+                          f"{tmp_path / 'none' / 'out_spike.csv'}: cannot write it")
 
 
 def test_collect_sweep_refuses_a_destination_that_holds_the_sweep_or_is_a_file(
