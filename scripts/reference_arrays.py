@@ -17,7 +17,6 @@ unless every array is equal bit for bit.
 from __future__ import annotations
 
 import sys
-import zipfile
 
 import numpy as np
 
@@ -85,22 +84,24 @@ def collect():
     return arrays
 
 
+MAX_ARRAYS = 100_000  # a file of save holds about 5,000
+
+
 def read_reference(path):
-    """Every array of the .npz ``save`` wrote, as ``{name: array}``; a ValueError saying why
-    not. Nothing pickled is ever loaded (``allow_pickle`` stays False)."""
+    """Every array of the .npz ``save`` wrote, as ``{name: array}``; a ValueError naming the
+    file and saying why not. It is read as untrusted (``checkpoint.read_arrays``): nothing
+    pickled is loaded, no compressed member is expanded, and every array is a number array."""
     try:
-        with open(path, "rb") as fh:
-            magic = fh.read(4)
-        if magic != b"PK\x03\x04":
-            raise ValueError("not a .npz (save writes a zip of .npy arrays)")
-        with np.load(path) as ref:
-            return {key: ref[key] for key in ref.files}
-    except (OSError, EOFError, zipfile.BadZipFile) as exc:
-        raise ValueError(" ".join(str(exc).split()) or type(exc).__name__) from None
-    except ValueError as exc:
-        if "pickled" in str(exc) or "Object arrays" in str(exc):
-            raise ValueError("it holds object arrays, which are never loaded") from None
-        raise ValueError(" ".join(str(exc).split())) from None
+        from teac_np.training.checkpoint import read_arrays
+    except ImportError:  # a commit before it
+        raise ValueError(f"{path}: this commit has no checkpoint.read_arrays to read it "
+                         "safely; compare at a commit that has it (save runs at any)") from None
+    arrays = read_arrays(path, what="reference file", max_members=MAX_ARRAYS)
+    for key, value in arrays.items():
+        if value.dtype.kind not in "fiub":
+            raise ValueError(f"{path}: {key} is {value.dtype}, and reference arrays are "
+                             "numbers")
+    return arrays
 
 
 def main(argv=None):
@@ -117,9 +118,8 @@ def main(argv=None):
         return 0
     try:  # every array read before the minute of updates, so a bad file is told at once
         ref = read_reference(args.ref)
-    except ValueError as exc:
-        print(f"{parser.prog}: error: {args.ref}: cannot read it as reference arrays ({exc})",
-              file=sys.stderr)
+    except ValueError as exc:  # it names the file
+        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
         return 2
     arrays = collect()
     renamed = {f"{old}/": f"{new}/" for new, old in FORMER_NAMES.items()}

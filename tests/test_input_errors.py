@@ -731,26 +731,45 @@ def _hostile_npz(path, content, marker):
 
 
 @pytest.mark.parametrize("content, words", [
-    (None, "No such file"),
-    (b"not a zip", "not a .npz"),
-    (b"PK\x03\x04garbage", "cannot read it as reference arrays"),
-    ("one array", "not a .npz"),
-    ("objects", "object arrays, which are never loaded"),
+    (None, "no reference file at {path}"),
+    (b"not a zip", "{path} is not an .npz archive (truncated or corrupt)"),
+    (b"PK\x03\x04garbage", "{path} is not a readable reference file (truncated or corrupt)"),
+    ("one array", "{path} is not an .npz archive"),
+    ("objects", "{path} holds pickled or object data, which is never loaded (bad has dtype "
+                "object)"),
+    ("pickle", "{path} holds pickled data, which is never loaded"),
+    ("compressed", "{path}: member 'bomb.npy' is compressed"),
 ])
 def test_reference_arrays_compare_refuses_an_unreadable_file_in_one_line(
         capsys, tmp_path, content, words):
+    """Refused before compare computes anything, a pickle never unpickled, a compressed
+    member never expanded."""
     from helpers_scripts import load_script
 
-    ref = tmp_path / "ref.npz"
-    if content == "one array":
-        with open(ref, "wb") as fh:
-            np.save(fh, np.zeros(3))
-    elif content == "objects":
-        np.savez(ref, fine=np.zeros(2), bad=np.array([{"a": 1}], dtype=object))
-    elif content is not None:
-        ref.write_bytes(content)
-    code = load_script("reference_arrays").main(["compare", str(ref)])
-    assert_one_line_error(code, capsys.readouterr().err, str(ref), words)
+    ref, marker = tmp_path / "ref.npz", tmp_path / "marker"
+    _hostile_npz(ref, content, marker)
+    script = load_script("reference_arrays")
+    script.collect = lambda: pytest.fail(f"{content!r} was read")
+    code = script.main(["compare", str(ref)])
+    assert_one_line_error(code, capsys.readouterr().err, words.format(path=ref))
+    assert not marker.exists()
+
+
+def test_reference_arrays_reads_what_save_writes_and_refuses_text(tmp_path):
+    from helpers_scripts import load_script
+
+    read_reference = load_script("reference_arrays").read_reference
+    arrays = {"teac/float32/act.det": np.arange(3, dtype=np.float32),
+              "teac/float64/state.n": np.int64(7),
+              **{f"teac/float64/u{k}.alpha": np.float64(k / 3) for k in range(300)}}
+    np.savez(tmp_path / "ref.npz", **arrays)  # what save does (more members than a checkpoint)
+    read = read_reference(tmp_path / "ref.npz")
+    assert sorted(read) == sorted(arrays)
+    for key, value in arrays.items():
+        assert read[key].dtype == value.dtype and np.array_equal(read[key], value), key
+    np.savez(tmp_path / "text.npz", a=np.zeros(2), note=np.array("x"))
+    with pytest.raises(ValueError, match="note is <U1, and reference arrays are numbers"):
+        read_reference(tmp_path / "text.npz")
 
 
 def _trace_table(rows=4):
