@@ -1,4 +1,5 @@
-"""Loading a file of ``scripts/`` (not a package) as a module, for its tests."""
+"""Loading a file of ``scripts/`` (not a package) as a module, and running a ``main``, for
+their tests."""
 
 from __future__ import annotations
 
@@ -14,3 +15,11 @@ def load_script(name):
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+def exit_code_of(main, argv):
+    """``main(argv)``'s exit code, whether it returns it or raises SystemExit."""
+    try:
+        return main(argv)
+    except SystemExit as stop:
+        return stop.code
