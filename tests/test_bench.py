@@ -97,9 +97,16 @@ def test_peer_table_prints_ratio_at_the_same_thread_count_and_cores_busy(capsys)
     assert row.split()[-3:] == ["200.0", "0.50", "1.41"]  # rate, teac-np/peer, cores busy
 
 
-def test_concurrent_runs_n_one_thread_loops_at_once_and_sums_their_rates(capsys):
+def test_concurrent_runs_n_one_thread_loops_at_once_and_sums_their_rates(capsys,
+                                                                          monkeypatch):
+    """Two loops at once (on a one-core machine too: --concurrent's bound, the cores, is
+    raised to 2 for this test)."""
+    import os
+
     from teac_np import cli
 
+    cores = max(2, os.cpu_count() or 1)
+    monkeypatch.setattr(os, "cpu_count", lambda: cores)
     assert cli.main(["bench", "--concurrent", "2", "--steps", "40", "--no-peers"]) == 0
     out = capsys.readouterr().out
     row = next(line for line in out.splitlines() if line.strip().startswith("teac-np (NumPy)"))
