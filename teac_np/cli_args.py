@@ -77,6 +77,9 @@ def int_in(low, high):
     return parse
 
 
+YEAR_S = 365 * 24 * 3600  # the longest time a --budget may be
+
+
 def seconds(text):
     """An argparse type: a time in seconds, a finite number above 0 and at most a year."""
     try:
@@ -89,9 +92,7 @@ def seconds(text):
     return value
 
 
-YEAR_S = 365 * 24 * 3600
 seed_int = int_in(0, SEED_MAX)  # a seed, as every algorithm here takes one
 count_int = int_in(1, LIMITS["total_steps"])  # steps, updates or rollouts: at most a run's steps
 episodes_int = int_in(1, LIMITS["eval_episodes"])  # evaluation episodes, as a config's
-threads_int = int_in(1, LIMITS["blas_threads"])  # BLAS or torch threads, as a config's
 width_int = int_in(1, MAX_WIDTH)  # a hidden layer's width, as a config's
