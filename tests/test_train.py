@@ -22,6 +22,7 @@ from helpers_train import (
 from teac_np import __version__
 from teac_np.training import checkpoint, provenance
 from teac_np.training import loop as train
+from teac_np.training.config import make_config
 from teac_np.training.envs import EnvError
 from teac_np.training.loop import Trainer, TrainingError
 from teac_np.training.progress import CSV_COLUMNS
@@ -284,3 +285,29 @@ def test_module_colon_env_id_form_is_accepted_and_a_missing_module_refused(tmp_p
     with pytest.raises(EnvError, match="nosuchmodule"):
         train.train(tiny_config(env="nosuchmodule:Foo-v0"), tmp_path / "run", progress=False)
     assert not (tmp_path / "run").exists()
+
+
+def test_cut_is_terminal_stores_the_time_limit_cuts_as_terminals_and_nothing_else(tmp_path):
+    """`cut_is_terminal` marks each transition that a time-limit cut ends as terminal, so the
+    target takes no bootstrap there, and leaves every other row as the default stores it: the
+    terminations stay terminal, the cuts' s' stays the episode's last observation.
+    Bug caught: the flag ignored, or applied to every transition, or to the terminations only."""
+    total, limit = 150, 20  # uniform random actions, no update: Hopper falls or is cut
+    buffers = {}
+    for flag in (False, True):
+        cfg = make_config("sac", hidden=(8,), batch_size=16, total_steps=total,
+                                eval_every=10**6, buffer_size=total, max_episode_steps=limit,
+                                cut_is_terminal=flag)
+        buffers[flag] = Trainer(cfg, tmp_path / str(flag)).run(progress=False).buffer
+    bootstrap, cut_terminal = buffers[False], buffers[True]
+    for name in ("obs", "act", "rew", "next_obs"):
+        np.testing.assert_array_equal(getattr(cut_terminal, name)[:total],
+                                      getattr(bootstrap, name)[:total], err_msg=name)
+    ends = np.flatnonzero(np.any(bootstrap.next_obs[:total - 1] != bootstrap.obs[1:total], axis=1))
+    terminations = np.flatnonzero(bootstrap.done[:total])
+    cuts = np.setdiff1d(ends, terminations)
+    assert len(cuts) >= 2 and len(terminations) >= 1, (cuts, terminations)  # both endings occur
+    starts = np.concatenate([[0], ends + 1])
+    assert all(c - starts[starts <= c].max() + 1 == limit for c in cuts)  # each cut at the limit
+    np.testing.assert_array_equal(np.flatnonzero(cut_terminal.done[:total]),
+                                  np.union1d(terminations, cuts))

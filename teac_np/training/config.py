@@ -146,6 +146,8 @@ class TEACConfig:
     """Deterministic episodes per evaluation (published code)."""
     max_episode_steps: int | None = None
     """Episode cut (cut episodes bootstrap); None: the env's own limit (Hopper-v5: 1,000, as published)."""
+    cut_is_terminal: bool = False
+    """Store an episode cut by the time limit as a terminal (no bootstrap from s'), as replay buffers did while Gym's ``done`` joined the two endings; false bootstraps through a cut, as the published code, Stable-Baselines3 and Tianshou's later code do."""
     blas_threads: int = 1
     """BLAS threads for the small matmuls (bench measures 1 against 2)."""
 

@@ -148,7 +148,7 @@ class Trainer:
                                     f"(its actor's outputs overflow: huge or broken weights); "
                                     f"{self._kept()}")
         obs2, r, terminated, truncated, _ = self.env.step(self.scale(a))
-        self.buffer.add(self.obs, a, r, obs2, terminated)
+        self.buffer.add(self.obs, a, r, obs2, terminated or (truncated and cfg.cut_is_terminal))
         self.ep_return += float(r)
         self.ep_len += 1
         self.obs = obs2
