@@ -28,8 +28,10 @@ calls (``losses.critic_target``, ``distributions.sample``,
 from __future__ import annotations
 
 import csv
+import os
 import sys
 import tempfile
+from pathlib import Path
 
 import numpy as np
 
@@ -229,6 +231,10 @@ def main(argv=None):
                                                      *flags]))
     except ValueError as exc:  # a config field train's flags took but a config refuses
         parser.error(str(exc))
+    out = Path(args.out)  # refused before a replay of minutes, not after it
+    if out.is_dir() or not out.parent.is_dir() or not os.access(out.parent, os.W_OK):
+        parser.error(f"{out}: cannot write it (it is a directory, or {out.parent} is not a "
+                     "writable directory)")
     table, ended = trace(config, tempfile.mkdtemp(prefix="teac_trace_"))
     try:
         write_trace(args.out, table, ended, str(config.to_dict()))

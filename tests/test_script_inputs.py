@@ -184,6 +184,24 @@ def test_trace_export_reads_what_the_replay_writes(capsys, tmp_path):
                           f"{tmp_path / 'none' / 'out_spike.csv'}: cannot write it")
 
 
+
+@pytest.mark.parametrize("where", ["missing/out.npz", "a_directory"])
+def test_trace_replay_refuses_an_unwritable_out_before_it_replays(capsys, tmp_path,
+                                                                  monkeypatch, where):
+    """OUT.npz in a directory that does not exist, or a directory itself, is refused in one
+    line before the replay, which takes minutes, starts.
+    Bug caught: the check made only when the trace is written, after the replay."""
+    from helpers_scripts import load_script
+
+    script = load_script("trace_target_terms")
+    (tmp_path / "a_directory").mkdir()
+    replays = []
+    monkeypatch.setattr(script, "trace", lambda *a: replays.append(a) or ([], "finished"))
+    out = tmp_path / where
+    assert_one_line_error(exit_code_of(script.main, [str(out), "0", "2000"]),
+                          capsys.readouterr().err, f"{out}: cannot write it")
+    assert replays == [] and not (tmp_path / "missing").exists()
+
 def test_collect_sweep_refuses_a_destination_that_holds_the_sweep_or_is_a_file(
         capsys, tmp_path):
     from helpers_scripts import load_script
