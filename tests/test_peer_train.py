@@ -168,3 +168,21 @@ def test_an_out_that_is_a_file_is_one_line(tmp_path, capsys):
     assert peer_train.main(["--algo", "sac", "--out", str(blocker / "run"), *SMALL]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and f"--out {blocker / 'run'}: cannot make it" in err
+
+
+@pytest.mark.parametrize("algo", ["sac", "ppo"])
+def test_networks_beyond_this_machines_memory_are_one_line_before_torch_allocates(
+        tmp_path, capsys, algo):
+    """Sixteen layers of 8,192 units are valid widths that no laptop holds: refused in one
+    line naming --net-arch, before a model or a run directory exists.
+    Bug caught: torch asked for tens of GiB (a MemoryError traceback, or the machine swaps)."""
+    out = tmp_path / "run"
+    argv = ["--algo", algo, "--out", str(out), "--net-arch", *["8192"] * 16]
+    assert peer_train.main(argv) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "--net-arch:" in err and "GiB" in err, err
+    assert not out.exists()
+    settings = dict(peer_train.ALGOS[algo])
+    peer_train.check_peer_memory(algo, settings, 11, 3, available=2**40)  # its own widths fit
+    with pytest.raises(peer_train.PeerError, match="--net-arch: .*more than this machine"):
+        peer_train.check_peer_memory(algo, settings, 11, 3, available=2**10)

@@ -25,15 +25,17 @@ import sys
 import time
 from collections import deque
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
 from teac_np import __version__
 from teac_np.cli_args import OneLineParser, int_in, seed_int, width_int
-from teac_np.training.config import MAX_LAYERS, MAX_WIDTH
+from teac_np.training.config import MAX_LAYERS, MAX_WIDTH, check_memory
 from teac_np.training.envs import EnvError, make_env
 from teac_np.training.evaluate import deterministic_returns
 from teac_np.training.peer_config import LIMITS
+from teac_np.training.ppo_config import check_ppo_memory
 from teac_np.training.progress import (
     CSV_COLUMNS,
     EXIT_STOPPED,
@@ -176,6 +178,24 @@ def _write_config(out, args, settings):
     (out / "config.json").write_text(json.dumps(data, indent=2) + "\n")
 
 
+def check_peer_memory(algo, settings, obs_dim, act_dim, available=None):
+    """A PeerError naming ``--net-arch`` unless the peer's networks (and SAC's replay
+    buffer) fit in this machine's memory, found before torch allocates them: teac-np's own
+    estimates for the same networks, in float32 as SB3's torch policies are."""
+    widths = tuple(settings["net_arch"])
+    if algo == "sac":
+        sized = SimpleNamespace(dtype="float32", buffer_size=settings["buffer_size"],
+                                hidden=widths)
+        check = lambda: check_memory(sized, obs_dim, act_dim, available)  # noqa: E731
+    else:
+        sized = SimpleNamespace(dtype="float32", n_steps=settings["n_steps"], hidden=widths)
+        check = lambda: check_ppo_memory(sized, obs_dim, act_dim, available)  # noqa: E731
+    try:
+        check()
+    except ValueError as exc:
+        raise PeerError(f"--net-arch: {exc}") from None
+
+
 def train_peer(args, settings):
     """One peer run into ``args.out``."""
     import torch
@@ -186,6 +206,8 @@ def train_peer(args, settings):
         raise PeerError(f"--out {out} already holds a run (a peer run cannot resume; remove "
                         "it to make the run again)")
     env, eval_env = make_env(args.env), make_env(args.env)
+    check_peer_memory(args.algo, settings, env.observation_space.shape[0],
+                      env.action_space.shape[0])
     eval_env.reset(seed=eval_seed(args.seed))
     model = BUILDERS[args.algo](env, settings, args.seed)
     try:
