@@ -30,6 +30,55 @@ def test_eq40_to_49_sac_equals_sb3_after_1_and_100_updates():
             assert diff < ROUND_OFF, f"{net} differs by {diff:.2e} after {count} updates"
 
 
+def test_eq40_to_49_sac_equals_sb3_with_the_log_std_on_both_clamps():
+    """With the log-std head's bias at −30, +5 and 0, one action dimension sits below the
+    clamp's −20, one above its 2 and one inside, through all 100 updates; the two agree to
+    1e-7, so the clamp's bounds and its zero gradient where it acts are SB3's.
+    The bound is not ROUND_OFF: at σ = e^−20 the two actor gradients part by about 1e-8 of
+    their size at the first update (measured; the source inside torch's float64 arithmetic
+    not traced), and the actors by 2.7e-9 after 100 updates. A bound of −3 or 1 in place of
+    SB3's, or a gradient that passes the clamp, parts them by 2e-3 after one update.
+    Bug caught: another bound, or a gradient through a clamped log-std (untrained networks
+    never reach the clamp, so the check above cannot see either)."""
+    import torch
+
+    bias = (-30.0, 5.0, 0.0)
+    diffs = sb3_sac.run(100, checkpoints=(1, 100), log_std_bias=bias)
+    for count, per_net in diffs.items():
+        for net, diff in per_net.items():
+            assert diff < 1e-7, f"{net} differs by {diff:.2e} after {count} updates"
+    with sb3_sac.float64_torch():  # the clamp acts: SB3's raw log-std outside [-20, 2]
+        model, _ = sb3_sac.build(log_std_bias=bias)
+        s = torch.as_tensor(np.random.default_rng(0).standard_normal((64, sb3_sac.OBS_DIM)))
+        raw = model.actor.log_std(model.actor.latent_pi(s)).detach().numpy()
+    assert (raw[:, 0] < -20).all() and (raw[:, 1] > 2).all() and (abs(raw[:, 2]) < 2).all()
+
+
+def test_random_phase_actions_are_uniform_on_the_action_box_as_sb3s(tmp_path):
+    """Before learning starts both draw each action uniformly on Hopper's box [−1, 1]³
+    (SB3 from the action space, ours from the action stream) and store it in [−1, 1]: the
+    stored actions of 3,000 random steps of each pass a Kolmogorov–Smirnov test against
+    U(−1, 1) in every dimension, and reach within 0.01 of both ends.
+    Bug caught: a narrower or shifted random phase (e.g. U(−0.5, 0.5)), or a stored action
+    on another scale than the policy's."""
+    import gymnasium as gym
+    from scipy import stats
+    from stable_baselines3 import SAC
+
+    total = 3000
+    model = SAC("MlpPolicy", gym.make("Hopper-v5"), learning_starts=total + 1,
+                buffer_size=total, seed=0, policy_kwargs={"net_arch": [8]}, device="cpu")
+    model.learn(total)
+    cfg = make_config("sac", hidden=(8,), batch_size=16, total_steps=total,
+                      eval_every=10**6, buffer_size=total)
+    ours = Trainer(cfg, tmp_path / "run").run(progress=False).buffer.act[:total]
+    for name, acts in (("SB3", model.replay_buffer.actions[:total, 0]), ("teac-np", ours)):
+        for j in range(acts.shape[1]):
+            a = acts[:, j].astype(np.float64)
+            assert stats.kstest(a, stats.uniform(-1, 2).cdf).pvalue > 1e-3, (name, j)
+            assert a.min() < -0.99 and a.max() > 0.99 and np.abs(a).max() <= 1, (name, j)
+
+
 @pytest.mark.parametrize("ours", [{"critic_loss_half": False, "tanh_eps": 1e-6},
                                   {"critic_loss_half": True, "tanh_eps": 0.0}],
                          ids=["no-half", "exact-tanh"])

@@ -84,9 +84,11 @@ def _actor_flat(model, like):
     return out.flat
 
 
-def build(hidden=(16, 16), lr=1e-3, batch=32, seed=0, **ours):
+def build(hidden=(16, 16), lr=1e-3, batch=32, seed=0, log_std_bias=None, **ours):
     """SB3's SAC (float64) and our ``sac`` agent from its weights. ``ours`` overrides our
-    config (``critic_loss_half``, ``tanh_eps``)."""
+    config (``critic_loss_half``, ``tanh_eps``). ``log_std_bias`` (one number per action
+    dimension) replaces the bias of SB3's log-std head before the copy: a value far outside
+    [−20, 2] puts that dimension's log-std on the clamp, where neither takes a gradient."""
     import gymnasium as gym
     import torch
     from stable_baselines3 import SAC
@@ -98,6 +100,10 @@ def build(hidden=(16, 16), lr=1e-3, batch=32, seed=0, **ours):
                 gradient_steps=1, ent_coef="auto", target_entropy="auto",
                 policy_kwargs={"net_arch": list(hidden)}, seed=seed, device="cpu")
     model.set_logger(Logger(folder=None, output_formats=[]))  # train() records to it
+    if log_std_bias is not None:
+        with torch.no_grad():
+            model.actor.log_std.bias.copy_(torch.as_tensor(np.asarray(log_std_bias,
+                                                                      dtype=np.float64)))
     cfg = make_config("sac", hidden=tuple(hidden), dtype="float64", lr_actor=lr,
                       lr_critic=lr, lr_beta=lr, batch_size=batch, **ours)
     agent = TEACAgent(OBS_DIM, ACT_DIM, cfg, np.random.default_rng(seed))
@@ -166,11 +172,11 @@ def differences(model, agent):
     }
 
 
-def run(n_updates, checkpoints=(1,), seed=0, batch=32, **ours):
+def run(n_updates, checkpoints=(1,), seed=0, batch=32, log_std_bias=None, **ours):
     """Run both for ``n_updates`` on the same data and noise; the differences after each
     update count in ``checkpoints``: ``{count: {network: max |diff|}}``."""
     with float64_torch():
-        model, agent = build(batch=batch, seed=seed, **ours)
+        model, agent = build(batch=batch, seed=seed, log_std_bias=log_std_bias, **ours)
         rng = np.random.default_rng(seed + 1)
         out = {}
         for k in range(1, n_updates + 1):
