@@ -184,9 +184,10 @@ savefig(fig, "06_trust_region.png")
 # ## The committed results
 #
 # `results/hopper/<variant>_seed<k>/` holds the project's longer runs, seeds 0-2, each with
-# `progress.csv` and `config.json`. Their `config.json` says `variant` `teac` and `sac`, and
-# the figures and printouts below are labelled so, but neither is what those presets make
-# in this version of the code (`results/hopper/README.md`):
+# `progress.csv` and `config.json`. Their `config.json` says `variant` `teac` and `sac`, but
+# neither is what those presets make in this version of the code, so the figures and
+# printouts below label them by the configurations' stable names
+# (`results/hopper/README.md`):
 # * `teac_seed<k>` is `teac-paper`, the paper as written (β and α by Eq. 49's plain step,
 #   log-std clamp −20), which `make_config("paper")` makes;
 # * `sac_seed<k>` is `sac-eq48`, α ≡ 0 with β by Eq. 48's plain projected step at the
@@ -198,6 +199,7 @@ savefig(fig, "06_trust_region.png")
 # use it).
 
 # %%
+NAMES = {"teac": "teac-paper", "sac": "sac-eq48"}  # the runs' variant -> the configuration
 results_env = os.environ.get("TEAC_NP_RESULTS_DIR")
 RESULTS = Path(results_env) if results_env else (ROOT / "results" / "hopper" if ROOT else None)
 expected = [f"{variant}_seed{seed}" for variant in ("teac", "sac") for seed in range(3)]
@@ -219,7 +221,7 @@ else:
 # %%
 if committed:
     curve, diagnostics = plot_runs(committed, FIGDIR / "06_results_curve.png",
-                                   FIGDIR / "06_results_diagnostics.png")
+                                   FIGDIR / "06_results_diagnostics.png", names=NAMES)
     display(Image(filename=str(curve)))
     display(Image(filename=str(diagnostics)))
 else:
@@ -237,7 +239,7 @@ else:
 def summarise(run_dirs):
     """variant -> (shared steps, (runs, steps) returns, (runs, steps) KL, a config dict)."""
     summary = {}
-    for variant, runs in group_runs(run_dirs).items():
+    for variant, runs in group_runs(run_dirs, names=NAMES).items():
         steps_v, returns = aligned(runs, "eval_return_mean")
         _, kls = aligned(runs, "kl_exact")
         summary[variant] = (steps_v, returns, kls, runs[0][2])

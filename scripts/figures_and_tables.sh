@@ -23,6 +23,10 @@ with_runs() {  # the arguments that hold at least one run (a progress.csv in or 
   return 0
 }
 
+seed_dirs() {  # seed_dirs DIR FIRST LAST: DIR/seed=FIRST ... DIR/seed=LAST
+  for k in $(seq "$2" "$3"); do echo "$1/seed=$k"; done
+}
+
 # the stable names of the configurations whose groups are read off config fields
 # (results/README.md, "The configurations")
 figure1_names=(--name "variant=teac, log_std_min=-5.0" teac-floor
@@ -34,6 +38,7 @@ floor_names=(--name log_std_min=-20.0 teac-dual-adam --name log_std_min=-5.0 tea
 figure4_names=(--name "variant=sac, tau=0.005" sac-eq48 --name "variant=teac, tau=0.005" teac-floor
   --name "variant=teac, tau=0.5" teac-floor-tau0.5)
 hopper_names=(--name teac teac-paper --name sac sac-eq48)
+ppo_names=(--name variant=ppo ppo --name variant=ppo-sb3 ppo-sb3 --name variant=sb3-ppo sb3-ppo)
 
 default_tau=$(with_runs $R/figure1_hopper/variant=teac/seed=0 $R/figure1_hopper/variant=teac/seed=1 \
   $R/figure1_hopper/variant=teac/seed=2)
@@ -106,16 +111,17 @@ fi
 sb3_ppo=$(with_runs $R/ppo_hopper_sb3 $R/ppo_hopper_sb3_seeds5_9)
 ppo=$(echo $ppo_row $sb3_ppo $(with_runs $R/ppo_hopper_sb3_choices $R/ppo_hopper_sb3_choices_seeds5_9))
 if [ -n "$ppo" ]; then
-  versus=$([ -n "$sb3_ppo" ] && echo "--versus variant=sb3-ppo" || true)
-  teac-np plot $ppo --by variant --out $R/ppo_hopper.png
-  table $R/ppo_hopper.md teac-np summarize $ppo --by variant $versus \
+  versus=$([ -n "$sb3_ppo" ] && echo "--versus sb3-ppo" || true)
+  teac-np plot $ppo --by variant "${ppo_names[@]}" --out $R/ppo_hopper.png
+  table $R/ppo_hopper.md teac-np summarize $ppo --by variant "${ppo_names[@]}" $versus \
     --window 900000 1000000 --marks 100000 1000000
 fi
 # our PPO in float32 against float64 on seeds 0-9: is precision what separates it from SB3's?
 float32=$(with_runs $R/ppo_hopper_float32 $R/ppo_hopper_float32_seeds5_9)
 if [ -n "$float32" ]; then
   table $R/ppo_hopper_float32.md teac-np summarize $ppo_row $float32 --by dtype \
-    --versus dtype=float64 --window 900000 1000000 --marks 100000 1000000
+    --name dtype=float64 ppo --name dtype=float32 ppo-float32 \
+    --versus ppo --window 900000 1000000 --marks 100000 1000000
 fi
 # the SAC final: sac-sb3 against sac-sb3-schedule over ten seeds (the screen's seeds 0-4 and
 # sac_final_hopper's 5-9, pooled: the two commits' updates are equal bit for bit), and
@@ -163,6 +169,13 @@ if [ -n "$fresh" ]; then
   table $R/teac_sac_hopper_seeds0_19.md teac-np summarize $pooled --by label \
     --versus label=sac-sb3
   table $R/teac_sac_hopper_seeds0_19_binds.md teac-np binds $pooled --by label
+  # seeds 5-19, the fifteen on which no choice was made (the SAC and tau screens chose on
+  # seeds 0-4): sac-sb3, teac-floor-sb3, its tau = 0.01 and the paper's tau = 0.1
+  unselected="$(with_runs $R/sac_final_hopper/label=sac-sb3 $(seed_dirs \
+    $R/teac_sb3_base_hopper/label=teac-floor-sb3 5 9) $R/teac_sb3_base_tau001_hopper) $fresh \
+    $(with_runs $(seed_dirs $R/teac_sb3_base_tau01_hopper/label=teac-floor-sb3-tau0.1 5 19))"
+  table $R/teac_sac_hopper_seeds5_19.md teac-np summarize $unselected --by label \
+    --versus label=sac-sb3
 fi
 # the two presets' configurations on Walker2d-v5 and HalfCheetah-v5, seeds 0-9: TEAC's
 # default against SAC on their shared base, each task against its own sac-sb3; and the
@@ -174,7 +187,8 @@ if [ -n "$presets" ]; then
   table $R/presets_walker_cheetah_binds.md teac-np binds $presets --by label
   hopper_presets="$sac_sb3 $(with_runs $R/teac_sb3_base_hopper/label=teac-floor-sb3 \
     $R/teac_sac_hopper_seeds10_19/label=sac-sb3 $R/teac_sac_hopper_seeds10_19/label=teac-floor-sb3)"
-  teac-np plot $hopper_presets $presets --by label --out $R/presets_three_tasks.png
+  teac-np plot $hopper_presets $presets --by label --name label=sac-sb3 sac-sb3 \
+    --name label=teac-floor-sb3 teac-floor-sb3 --out $R/presets_three_tasks.png
 fi
 # the two presets on Walker2d-v4, whose model (the right foot's friction) is v3's, beside
 # their Walker2d-v5 runs: is the task's version the gap to Tianshou's SAC on Walker2d?
@@ -188,5 +202,6 @@ fi
 # results/hopper's and the divergence study's tables, printed by the same summarize as
 # the others, so that every table has the same columns
 table $R/summary.md teac-np summarize $R/hopper "${hopper_names[@]}"
+teac-np plot $R/hopper/*_seed* "${hopper_names[@]}" --out $R/hopper_returns.png
 table $R/divergence_candidates.md teac-np summarize $R/divergence_candidates/sweep --by label
 python scripts/refresh_tables.py

@@ -204,3 +204,20 @@ def test_package_docstring_names_every_module():
     dotted = {p[len("teac_np/"):-len(".py")].replace("/", ".") for p in modules_on_disk()}
     missing = sorted(m for m in dotted if f"``{m}``" not in teac_np.__doc__)
     assert not missing, f"teac_np's docstring does not name {missing}"
+
+
+def _answer(text, root_prefix):
+    """The paragraph under a page's "## Does TEAC beat SAC?", with its links made relative
+    to the repository's root."""
+    body = text.split("## Does TEAC beat SAC?\n", 1)[1].split("\n## ", 1)[0].strip()
+    return body.replace(f"]({root_prefix}", "](")
+
+
+def test_readme_and_site_landing_page_give_one_answer_in_three_lines():
+    """The README's answer to the paper's question and the site's landing page's are the
+    same words, three lines long.
+    Bug caught: one copy rewritten from new runs while the other keeps the old numbers."""
+    readme = _answer(README.read_text(), "")
+    landing = _answer((ROOT / "docs" / "index.md").read_text(), "../")
+    assert readme == landing, "README.md and docs/index.md answer 'Does TEAC beat SAC?' apart"
+    assert len(readme.splitlines()) == 3, readme

@@ -199,7 +199,7 @@ def test_06_plots_committed_results_from_run_directories(monkeypatch, tmp_path):
     assert_pngs(figdir, EXPECTED_FIGURES["06_training_on_hopper"] + RESULTS_FIGURES)
     text = stdout_of(nb)
     assert "found 4 runs" in text and "teac_seed2" in text  # the missing seeds are named
-    assert "teac: 2 seeds" in text and "sac: 2 seeds" in text
+    assert "teac-paper: 2 seeds" in text and "sac-eq48: 2 seeds" in text  # by stable name
 
 
 def test_06_skips_the_committed_results_when_absent(monkeypatch, tmp_path):

@@ -64,6 +64,7 @@ FLOOR_NAMES = {"log_std_min=-20.0": "teac-dual-adam", "log_std_min=-5.0": "teac-
 FIGURE4_NAMES = {"variant=sac, tau=0.005": "sac-eq48", "variant=teac, tau=0.005": "teac-floor",
                  "variant=teac, tau=0.5": "teac-floor-tau0.5"}
 HOPPER_NAMES = {"teac": "teac-paper", "sac": "sac-eq48"}
+PPO_NAMES = {"variant=ppo": "ppo", "variant=ppo-sb3": "ppo-sb3", "variant=sb3-ppo": "sb3-ppo"}
 FLOOR = [R / "figure1_hopper" / "variant=teac", R / "probe_log_std_floor"]
 FIGURE4 = [R / "figure1_walker_cheetah" / "env=HalfCheetah-v5" / "variant=sac",
            R / "figure1_walker_cheetah_floor" / "env=HalfCheetah-v5", R / "figure4_halfcheetah_tau"]
@@ -86,6 +87,12 @@ FRESH = R / "teac_sac_hopper_seeds10_19"
 POOLED = (*SAC_SB3, R / "teac_sb3_base_hopper" / "label=teac-floor-sb3",
           R / "teac_sb3_base_tau_hopper" / "label=teac-floor-sb3-tau0.01",
           R / "teac_sb3_base_tau001_hopper", FRESH, R / "teac_sb3_base_tau01_hopper")
+UNSELECTED = (  # seeds 5-19, on which no configuration was chosen (the screens used 0-4)
+    R / "sac_final_hopper" / "label=sac-sb3",
+    *(R / "teac_sb3_base_hopper" / "label=teac-floor-sb3" / f"seed={k}" for k in range(5, 10)),
+    R / "teac_sb3_base_tau001_hopper", FRESH,
+    *(R / "teac_sb3_base_tau01_hopper" / "label=teac-floor-sb3-tau0.1" / f"seed={k}"
+      for k in range(5, 20)))
 TABLES = {  # each committed table, and the call scripts/figures_and_tables.sh makes for it
     "summary.md": lambda: summarize([R / "hopper"], names=HOPPER_NAMES),
     "divergence_candidates.md": lambda: summarize([R / "divergence_candidates" / "sweep"],
@@ -113,11 +120,12 @@ TABLES = {  # each committed table, and the call scripts/figures_and_tables.sh m
         _held(R / "sac_screen_hopper", R / "sac_screen_hopper_numerics"), ["label"],
         "label=sac-eq48"),
     "ppo_hopper.md": lambda: summarize(
-        _held(*PPO), ["variant"], "variant=sb3-ppo" if _held(*SB3_PPO) else None,
-        window=[900_000, 1_000_000], marks=[100_000, 1_000_000]),
+        _held(*PPO), ["variant"], "sb3-ppo" if _held(*SB3_PPO) else None,
+        window=[900_000, 1_000_000], marks=[100_000, 1_000_000], names=PPO_NAMES),
     "ppo_hopper_float32.md": lambda: summarize(
-        _held(*OUR_PPO, *FLOAT32), ["dtype"], "dtype=float64",
-        window=[900_000, 1_000_000], marks=[100_000, 1_000_000]),
+        _held(*OUR_PPO, *FLOAT32), ["dtype"], "ppo",
+        window=[900_000, 1_000_000], marks=[100_000, 1_000_000],
+        names={"dtype=float64": "ppo", "dtype=float32": "ppo-float32"}),
     "sac_final_hopper.md": lambda: summarize(
         _held(R / "sac_screen_hopper" / "label=sac-sb3",
               R / "sac_screen_hopper" / "label=sac-sb3-schedule",
@@ -133,6 +141,8 @@ TABLES = {  # each committed table, and the call scripts/figures_and_tables.sh m
     "teac_sac_hopper_seeds0_19.md": lambda: summarize(_held(*POOLED), ["label"],
                                                       "label=sac-sb3"),
     "teac_sac_hopper_seeds0_19_binds.md": lambda: binds(_held(*POOLED), ["label"]),
+    "teac_sac_hopper_seeds5_19.md": lambda: summarize(_held(*UNSELECTED), ["label"],
+                                                      "label=sac-sb3"),
     "presets_walker_cheetah.md": lambda: summarize(_held(*PRESETS), ["label"], "label=sac-sb3"),
     "presets_walker_cheetah_binds.md": lambda: binds(_held(*PRESETS), ["label"]),
     "walker2d_versions.md": lambda: summarize(_held(*WALKER), ["label"], "label=sac-sb3"),

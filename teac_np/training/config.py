@@ -19,8 +19,9 @@ from dataclasses import dataclass
 VARIANTS = ("teac", "paper", "sac", "trust-region", "published-code")
 ETA_RULES = ("constant", "more", "gac")
 
-# The base the teac and sac presets train on, which the SAC baseline's screen and ten-seed
-# final chose on Hopper-v5 (sac-sb3 in results/README.md; derivations/sac_baseline.md):
+# The base the teac and sac presets train on, which the SAC baseline's screen chose on
+# Hopper-v5 and which makes SB3's SAC exactly (sac-sb3 in results/README.md;
+# derivations/sac_baseline.md):
 # Stable-Baselines3's schedule at learning_starts 10,000 (10,000 uniform random actions, then
 # one update per step from step 10,001: Table 1's one gradient step per environment step,
 # where the published code runs 50 every 50 from step 1,000) and SB3's two numerical choices

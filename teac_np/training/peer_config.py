@@ -25,7 +25,7 @@ class PeerConfig:
     """One peer run. Build it with :func:`make_peer_config`."""
 
     algo: str = "sb3-sac"
-    """The peer: sb3-sac (SB3's SAC at its own settings) or sb3-ppo (SB3's PPO, 37 details)."""
+    """The peer: sb3-sac (SB3's SAC at Table 1's lr and batch) or sb3-ppo (SB3's PPO)."""
     env: str = "Hopper-v5"
     """Gymnasium environment id (a Box action space)."""
     seed: int = 0
