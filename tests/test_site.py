@@ -5,7 +5,9 @@ directory, or taken from ``TEAC_NP_SITE_DIR`` when that names a finished build, 
 on 127.0.0.1. Every page is opened; every request to another host is blocked and recorded.
 Per page: it loads; MathJax typesets as many formulas as its source has, with no error
 node; every image decodes; a notebook page shows every figure its notebook saved; every
-internal link and ``#anchor`` resolves; nothing is written to the console as an error.
+internal link and ``#anchor`` resolves; nothing is written to the console as an error; in a
+1280-px window the page is no wider than the window and every display formula fits its
+column.
 
 Without Chromium (or Playwright) the module skips with one line; under CI (``CI`` set, as
 ``.ci/run`` runs) that skip is a failure instead.
@@ -31,6 +33,7 @@ from helpers_site import (
 )
 
 ROOT = Path(__file__).resolve().parents[1]
+WINDOW = {"width": 1280, "height": 800}  # a laptop's browser window
 
 
 def _unavailable():
@@ -74,7 +77,8 @@ def visits(site, tmp_path_factory):
     blocked, seen = [], {}
     with serve(site) as base, sync_playwright() as pw:
         context = pw.chromium.launch_persistent_context(
-            str(profile), executable_path=CHROMIUM, headless=True, args=launch_args())
+            str(profile), executable_path=CHROMIUM, headless=True, args=launch_args(),
+            viewport=WINDOW)
 
         def route(r):
             if urlsplit(r.request.url).hostname == "127.0.0.1":
@@ -102,8 +106,17 @@ READ_PAGE = """async () => {
     await MathJax.startup.promise;
   }
   await Promise.all([...document.images].map(i => i.decode().catch(() => null)));
+  await document.fonts.ready;
   const main = document.querySelector('article') || document.body;
+  const items = (window.MathJax && MathJax.startup && MathJax.startup.document)
+    ? MathJax.startup.document.math : [];
   return {
+    width: document.documentElement.scrollWidth,
+    window: window.innerWidth,
+    wide: [...items].filter(m => m.display && m.typesetRoot
+                                 && m.typesetRoot.scrollWidth > m.typesetRoot.clientWidth + 1)
+      .map(m => `${m.typesetRoot.scrollWidth} px in ${m.typesetRoot.clientWidth}: `
+                + m.math.trim().slice(0, 60)),
     formulas: main.querySelectorAll('mjx-container').length,
     errors: [...document.querySelectorAll('mjx-merror, [data-mjx-error]')]
       .map(e => e.getAttribute('data-mjx-error') || e.textContent).slice(0, 5),
@@ -162,6 +175,20 @@ def test_every_formula_of_a_source_is_typeset_without_error(site, visits):
             wrong[page] = f"{v['formulas']} typeset, {expected} in the source, errors {v['errors']}"
     assert not wrong, f"maths not typeset as written: {wrong}"
     assert sum(v["formulas"] for v in seen.values()) > 500  # the derivations are mostly maths
+
+
+def test_no_page_is_wider_than_the_window_and_every_display_fits(visits):
+    """A formula wider than the column is cut off at its edge (a display scrolls sideways
+    inside it) or, inline, widens the whole page past the window."""
+    seen, _ = visits
+    bad = {}
+    for page, v in seen.items():
+        if v["width"] > v["window"]:
+            bad[page] = [f"the page is {v['width']} px wide in a {v['window']}-px window"]
+        if v["wide"]:
+            bad.setdefault(page, []).extend(v["wide"])
+    assert not bad, "pages wider than the window, or display formulas cut off:\n" + "\n".join(
+        f"{page}: {'; '.join(what)}" for page, what in sorted(bad.items()))
 
 
 def test_every_image_decodes(visits):
