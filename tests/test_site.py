@@ -9,8 +9,9 @@ internal link and ``#anchor`` resolves; nothing is written to the console as an 
 1280-px window the page is no wider than the window and every display formula fits its
 column.
 
-Without Chromium (or Playwright) the module skips with one line; under CI (``CI`` set, as
-``.ci/run`` runs) that skip is a failure instead.
+Without Chromium (or Playwright, or the docs tools) the module skips with one reason line;
+under CI (``CI`` set to anything but empty, ``0``, ``false`` or ``no``, as ``.ci/run`` sets
+it) that is a failure instead.
 """
 
 from __future__ import annotations
@@ -51,13 +52,23 @@ def _unavailable():
     return ""
 
 
+def _in_ci():
+    """Whether ``CI`` says this is a CI run: set, and not empty, 0, false or no."""
+    return os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no")
+
+
+# Outside CI a missing tool skips the module with one line. Under CI the module stays
+# collected and the fixture fails each test instead: a collection error would stop the
+# rest of the suite from running.
+UNAVAILABLE = _unavailable()
+if UNAVAILABLE and not _in_ci():
+    pytest.skip(f"browser test skipped: {UNAVAILABLE}", allow_module_level=True)
+
+
 @pytest.fixture(scope="module")
 def site(tmp_path_factory):
-    reason = _unavailable()
-    if reason:
-        if os.environ.get("CI"):
-            pytest.fail(f"the browser test cannot run in CI: {reason}")
-        pytest.skip(f"browser test skipped: {reason}")
+    if UNAVAILABLE:
+        pytest.fail(f"the browser test cannot run in CI: {UNAVAILABLE}", pytrace=False)
     prebuilt = os.environ.get("TEAC_NP_SITE_DIR")
     if prebuilt:
         out = Path(prebuilt).resolve()
