@@ -1,4 +1,5 @@
-"""derivations/EQUATIONS.md stays true: every code symbol imports, every test exists.
+"""derivations/EQUATIONS.md stays true: every code symbol imports, every test exists, and
+it links every page of derivations/.
 
 The table has the columns Equation | Meaning | Code symbol | Test. Code symbols and test
 names are written in backticks. The same check runs over the "Where it lives" section of
@@ -130,6 +131,15 @@ def test_every_test_path_cited_in_the_derivations_exists():
             if name not in names:
                 missing.append(f"{page.name}: tests/{file}::{name}")
     assert not missing, "cited tests that do not exist:\n" + "\n".join(missing)
+
+
+def test_every_derivation_page_is_linked_from_the_map():
+    """A page under derivations/ that EQUATIONS.md does not link is reachable on the site
+    only through the navigation's list of every page, and in the repository not at all."""
+    linked = set(re.findall(r"\]\(([\w-]+\.md)(?:#[^)]*)?\)", TABLE.read_text()))
+    pages = {p.name for p in TABLE.parent.glob("*.md")} - {TABLE.name}
+    unlinked = sorted(pages - linked)
+    assert not unlinked, f"derivation pages EQUATIONS.md links nowhere: {unlinked}"
 
 
 def test_code_symbols_are_the_running_code_not_a_copy_in_the_checks():
