@@ -14,10 +14,13 @@ itself, so a browser with no network typesets every formula.
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import re
 import sys
 from pathlib import Path
+
+import myst_nb.core.render
 
 DOCS = Path(__file__).resolve().parent
 ROOT = DOCS.parent
@@ -47,6 +50,25 @@ nb_execution_raise_on_error = True
 nb_execution_show_tb = True
 nb_execution_in_temp = False  # each notebook runs from notebooks/, as the tests run it
 nb_merge_streams = True
+
+
+def _load_sync_notebooks():
+    """``scripts/sync_notebooks.py`` (not in a package) as a module."""
+    spec = importlib.util.spec_from_file_location("sync_notebooks",
+                                                  ROOT / "scripts" / "sync_notebooks.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+# A cell's outputs reach the page through myst-nb's ``coalesce_streams``, which ends every
+# stream output it merges with a newline, so each refresh of a tqdm bar (its own output,
+# rewritten with a carriage return) becomes a line of its own. The committed .ipynb files
+# keep only the bar's last state (``tidy_streams`` of scripts/sync_notebooks.py); the site
+# applies the same function to the outputs before myst-nb merges them.
+_tidy_streams = _load_sync_notebooks().tidy_streams
+_coalesce_streams = myst_nb.core.render.coalesce_streams
+myst_nb.core.render.coalesce_streams = lambda outputs: _coalesce_streams(_tidy_streams(outputs))
 
 html_theme = "furo"
 html_title = "teac-np: TEAC step by step"

@@ -7,7 +7,7 @@ Per page: it loads; MathJax typesets as many formulas as its source has, with no
 node; every image decodes; a notebook page shows every figure its notebook saved; every
 internal link and ``#anchor`` resolves; nothing is written to the console as an error; in a
 1280-px window the page is no wider than the window and every display formula fits its
-column.
+column; a progress bar shows as its last state, not as a line per refresh.
 
 Without Chromium (or Playwright, or the docs tools) the module skips with one reason line;
 under CI (``CI`` set to anything but empty, ``0``, ``false`` or ``no``, as ``.ci/run`` sets
@@ -134,6 +134,8 @@ READ_PAGE = """async () => {
     images: [...document.images].map(i => ({src: i.currentSrc || i.src,
                                           width: i.naturalWidth, ok: i.complete})),
     figures: main.querySelectorAll('.cell_output img').length,
+    streams: [...main.querySelectorAll('.cell_output .output.stderr, .cell_output .output.stream')]
+      .map(e => e.textContent),
     links: [...document.querySelectorAll('a[href]')].map(a => a.href),
     ids: [...document.querySelectorAll('[id], a[name]')].map(e => e.id || e.name),
   };
@@ -200,6 +202,22 @@ def test_no_page_is_wider_than_the_window_and_every_display_fits(visits):
             bad.setdefault(page, []).extend(v["wide"])
     assert not bad, "pages wider than the window, or display formulas cut off:\n" + "\n".join(
         f"{page}: {'; '.join(what)}" for page, what in sorted(bad.items()))
+
+
+PROGRESS_BAR = re.compile(r"^\s*\d+%\|.*\|\s*\d+/\d+")  # tqdm: " 20%|██   | 500/2500 ..."
+
+
+def test_a_progress_bar_shows_once_not_once_per_refresh(visits):
+    """As in the committed .ipynb (scripts/sync_notebooks.py's ``tidy_streams``): of a bar
+    that rewrote its line with carriage returns, only the last state is on the page."""
+    seen, _ = visits
+    repeated = {}
+    for page, v in seen.items():
+        for text in v["streams"]:
+            bars = [PROGRESS_BAR.match(line) is not None for line in text.splitlines()]
+            if any(a and b for a, b in zip(bars, bars[1:], strict=False)):
+                repeated[page] = sum(bars)
+    assert not repeated, f"pages with a progress bar line per refresh (lines): {repeated}"
 
 
 def test_every_image_decodes(visits):
