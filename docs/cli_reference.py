@@ -25,7 +25,9 @@ def subcommands():
 
 def write(directory: Path) -> list[Path]:
     """Write ``teac-np.md`` and ``<subcommand>.md`` (a fenced help text each) into ``directory``."""
-    os.environ["COLUMNS"] = "100"  # argparse wraps help text at the terminal's width
+    # argparse wraps help text at the terminal's width less 2: 88 characters, what a code
+    # block in the site's column shows in a 1280-px window without scrolling
+    os.environ["COLUMNS"] = "90"
     directory.mkdir(parents=True, exist_ok=True)
     parser, subs = subcommands()
     written = []
