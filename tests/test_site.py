@@ -5,10 +5,13 @@ directory, or taken from ``TEAC_NP_SITE_DIR`` when that names a finished build, 
 on 127.0.0.1. Every page is opened; every request to another host is blocked and recorded.
 Per page: it loads; MathJax typesets as many formulas as its source has, with no error
 node; every image decodes; a notebook page shows every figure its notebook saved; every
-internal link and ``#anchor`` resolves; nothing is written to the console as an error.
+internal link and ``#anchor`` resolves; nothing is written to the console as an error; in a
+1280-px window the page is no wider than the window and every display formula fits its
+column; a progress bar shows as its last state, not as a line per refresh.
 
-Without Chromium (or Playwright) the module skips with one line; under CI (``CI`` set, as
-``.ci/run`` runs) that skip is a failure instead.
+Without Chromium (or Playwright, or the docs tools) the module skips with one reason line;
+under CI (``CI`` set to anything but empty, ``0``, ``false`` or ``no``, as ``.ci/run`` sets
+it) that is a failure instead.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from helpers_site import (
 )
 
 ROOT = Path(__file__).resolve().parents[1]
+WINDOW = {"width": 1280, "height": 800}  # a laptop's browser window
 
 
 def _unavailable():
@@ -48,13 +52,23 @@ def _unavailable():
     return ""
 
 
+def _in_ci():
+    """Whether ``CI`` says this is a CI run: set, and not empty, 0, false or no."""
+    return os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no")
+
+
+# Outside CI a missing tool skips the module with one line. Under CI the module stays
+# collected and the fixture fails each test instead: a collection error would stop the
+# rest of the suite from running.
+UNAVAILABLE = _unavailable()
+if UNAVAILABLE and not _in_ci():
+    pytest.skip(f"browser test skipped: {UNAVAILABLE}", allow_module_level=True)
+
+
 @pytest.fixture(scope="module")
 def site(tmp_path_factory):
-    reason = _unavailable()
-    if reason:
-        if os.environ.get("CI"):
-            pytest.fail(f"the browser test cannot run in CI: {reason}")
-        pytest.skip(f"browser test skipped: {reason}")
+    if UNAVAILABLE:
+        pytest.fail(f"the browser test cannot run in CI: {UNAVAILABLE}", pytrace=False)
     prebuilt = os.environ.get("TEAC_NP_SITE_DIR")
     if prebuilt:
         out = Path(prebuilt).resolve()
@@ -74,7 +88,8 @@ def visits(site, tmp_path_factory):
     blocked, seen = [], {}
     with serve(site) as base, sync_playwright() as pw:
         context = pw.chromium.launch_persistent_context(
-            str(profile), executable_path=CHROMIUM, headless=True, args=launch_args())
+            str(profile), executable_path=CHROMIUM, headless=True, args=launch_args(),
+            viewport=WINDOW)
 
         def route(r):
             if urlsplit(r.request.url).hostname == "127.0.0.1":
@@ -102,14 +117,25 @@ READ_PAGE = """async () => {
     await MathJax.startup.promise;
   }
   await Promise.all([...document.images].map(i => i.decode().catch(() => null)));
+  await document.fonts.ready;
   const main = document.querySelector('article') || document.body;
+  const items = (window.MathJax && MathJax.startup && MathJax.startup.document)
+    ? MathJax.startup.document.math : [];
   return {
+    width: document.documentElement.scrollWidth,
+    window: window.innerWidth,
+    wide: [...items].filter(m => m.display && m.typesetRoot
+                                 && m.typesetRoot.scrollWidth > m.typesetRoot.clientWidth + 1)
+      .map(m => `${m.typesetRoot.scrollWidth} px in ${m.typesetRoot.clientWidth}: `
+                + m.math.trim().slice(0, 60)),
     formulas: main.querySelectorAll('mjx-container').length,
     errors: [...document.querySelectorAll('mjx-merror, [data-mjx-error]')]
       .map(e => e.getAttribute('data-mjx-error') || e.textContent).slice(0, 5),
     images: [...document.images].map(i => ({src: i.currentSrc || i.src,
                                           width: i.naturalWidth, ok: i.complete})),
     figures: main.querySelectorAll('.cell_output img').length,
+    streams: [...main.querySelectorAll('.cell_output .output.stderr, .cell_output .output.stream')]
+      .map(e => e.textContent),
     links: [...document.querySelectorAll('a[href]')].map(a => a.href),
     ids: [...document.querySelectorAll('[id], a[name]')].map(e => e.id || e.name),
   };
@@ -162,6 +188,36 @@ def test_every_formula_of_a_source_is_typeset_without_error(site, visits):
             wrong[page] = f"{v['formulas']} typeset, {expected} in the source, errors {v['errors']}"
     assert not wrong, f"maths not typeset as written: {wrong}"
     assert sum(v["formulas"] for v in seen.values()) > 500  # the derivations are mostly maths
+
+
+def test_no_page_is_wider_than_the_window_and_every_display_fits(visits):
+    """A formula wider than the column is cut off at its edge (a display scrolls sideways
+    inside it) or, inline, widens the whole page past the window."""
+    seen, _ = visits
+    bad = {}
+    for page, v in seen.items():
+        if v["width"] > v["window"]:
+            bad[page] = [f"the page is {v['width']} px wide in a {v['window']}-px window"]
+        if v["wide"]:
+            bad.setdefault(page, []).extend(v["wide"])
+    assert not bad, "pages wider than the window, or display formulas cut off:\n" + "\n".join(
+        f"{page}: {'; '.join(what)}" for page, what in sorted(bad.items()))
+
+
+PROGRESS_BAR = re.compile(r"^\s*\d+%\|.*\|\s*\d+/\d+")  # tqdm: " 20%|██   | 500/2500 ..."
+
+
+def test_a_progress_bar_shows_once_not_once_per_refresh(visits):
+    """As in the committed .ipynb (scripts/sync_notebooks.py's ``tidy_streams``): of a bar
+    that rewrote its line with carriage returns, only the last state is on the page."""
+    seen, _ = visits
+    repeated = {}
+    for page, v in seen.items():
+        for text in v["streams"]:
+            bars = [PROGRESS_BAR.match(line) is not None for line in text.splitlines()]
+            if any(a and b for a, b in zip(bars, bars[1:], strict=False)):
+                repeated[page] = sum(bars)
+    assert not repeated, f"pages with a progress bar line per refresh (lines): {repeated}"
 
 
 def test_every_image_decodes(visits):
