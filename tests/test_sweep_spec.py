@@ -125,7 +125,7 @@ def test_every_committed_spec_expands_to_valid_runs():
         # and the runs on Tianshou's benchmark grid reach its step 100k, 10,000 later
         budget = {"ppo": 1_000_000, "sb3-ppo": 1_000_000}.get(
             getattr(runs[0].config, "algo", "teac"), 100_000)
-        if spec.name == "sac_tianshou_grid_hopper.toml":
+        if spec.name.startswith("sac_tianshou_grid_"):
             budget = 110_000
         assert all(r.config.total_steps == budget for r in runs), spec
 
