@@ -27,6 +27,7 @@ import sys
 from pathlib import Path
 
 from teac_np.cli_args import OneLineParser
+from teac_np.training.checkpoint_checks import parse_json
 from teac_np.training.provenance import environment, recorded_environments
 
 _PART = re.compile(r"^[A-Za-z0-9._+=-]+$")
@@ -47,7 +48,7 @@ def read_record(sweep_dir):
         raise CollectError(f"{path}: no such file (is {sweep_dir} a sweep's directory?)")
     try:
         with os.fdopen(fd, "rb") as fh:
-            record = json.loads(fh.read().decode())
+            record = parse_json(fh.read())
         runs = record["runs"]
     except (OSError, UnicodeDecodeError, ValueError) as exc:
         raise CollectError(f"{path}: not a sweep record ({exc})") from None

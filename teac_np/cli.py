@@ -208,12 +208,13 @@ def _config_from_args(args):
 def _run_algo(run_dir):
     """The algorithm recorded in a run directory's config.json (teac when unreadable: the
     TEAC resume then reports what is wrong with the file)."""
-    import json
     from pathlib import Path
 
+    from teac_np.training.checkpoint_checks import parse_json
+
     try:
-        return algo_of(json.loads((Path(run_dir) / "config.json").read_text()).get("config"))
-    except (OSError, UnicodeDecodeError, ValueError, AttributeError):
+        return algo_of(parse_json((Path(run_dir) / "config.json").read_bytes()).get("config"))
+    except (OSError, ValueError, AttributeError):
         return "teac"
 
 

@@ -220,3 +220,109 @@ def cli_resume(run_dir):
     from teac_np.training import loop
 
     loop.resume(run_dir)._lock.release()
+
+
+# --- text nested too deeply, or an integer too long to convert ------------------------------
+
+DEEP_JSON = "[" * 50_000  # Python's parser recurses out long before the text ends
+LONG_INT = "7" * 5_000  # more digits than Python converts (4,300)
+TOO_DEEP = "nested more than 32 levels deep"
+TOO_LONG = "holds an integer of more than 4300 digits"
+
+
+def _refused(capsys, argv, *words):
+    """``teac-np ARGV`` in this process: exit 2, one line naming every word, no traceback."""
+    code = cli.main([str(a) for a in argv])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "Traceback" not in err, err
+    for word in words:
+        assert str(word) in err, (word, err)
+
+
+def _with_member(run, name, value):
+    """``run``'s checkpoint rewritten with the member ``name`` (``__meta__`` included)
+    replaced by the text ``value``; the other members are byte for byte as written."""
+    path = run / "checkpoint.npz"
+    with zipfile.ZipFile(path) as zf:
+        members = {i.filename: zf.read(i) for i in zf.infolist()}
+    members[f"{name}.npy"] = _npy(np.array(value))
+    write_zip(path, [stored(n, d) for n, d in members.items()])
+    return path
+
+
+@pytest.mark.parametrize("command", ["resume", "eval"])
+def test_checkpoint_metadata_nested_too_deeply_is_one_line(tmp_path, pendulum, capsys,
+                                                           command):
+    run = shutil.copytree(pendulum, tmp_path / "run")
+    path = _with_member(run, "__meta__", DEEP_JSON)
+    argv = ["train", "--resume", run] if command == "resume" else ["eval", path]
+    _refused(capsys, argv, path, "unreadable metadata (__meta__)", TOO_DEEP)
+
+
+@pytest.mark.parametrize("key", ["rng.batch_rng", "rng.agent"])
+def test_generator_state_nested_too_deeply_is_one_line_naming_the_key(tmp_path, pendulum,
+                                                                      capsys, key):
+    run = shutil.copytree(pendulum, tmp_path / "run")
+    path = _with_member(run, key, DEEP_JSON)
+    _refused(capsys, ["train", "--resume", run], path, f"{key} is not a generator state",
+             TOO_DEEP)
+
+
+def test_restoring_a_generator_from_text_nested_too_deeply_is_a_value_error():
+    from teac_np.training.envs import set_rng_state_json
+
+    with pytest.raises(ValueError, match=f"generator state is not JSON: {TOO_DEEP}"):
+        set_rng_state_json(np.random.default_rng(0), DEEP_JSON)
+
+
+@pytest.mark.parametrize("text, words", [
+    (DEEP_JSON, TOO_DEEP),
+    ('{"config": {"seed": ' + LONG_INT + "}}", TOO_LONG),
+    ('{"config": {"hidden": ' + "[" * 40 + "]" * 40 + "}}", TOO_DEEP),  # parses, too deep
+], ids=["recursion", "long-integer", "deeper-than-written"])
+@pytest.mark.parametrize("command", ["resume", "summarize", "plot"])
+def test_config_json_that_cannot_be_parsed_is_one_line_naming_it(tmp_path, pendulum, capsys,
+                                                                 text, words, command):
+    run = shutil.copytree(pendulum, tmp_path / "run")
+    (run / "config.json").write_text(text)
+    argv = {"resume": ["train", "--resume", run], "summarize": ["summarize", run],
+            "plot": ["plot", run, "--out", tmp_path / "fig.png"]}[command]
+    _refused(capsys, argv, run / "config.json", "not readable JSON", words)
+
+
+def test_ppo_config_json_nested_too_deeply_is_a_run_dir_error(tmp_path):
+    from teac_np.ppo.checkpoint import run_config
+    from teac_np.training.rundir import RunDirError
+
+    (tmp_path / "config.json").write_text(DEEP_JSON)
+    with pytest.raises(RunDirError, match=f"config.json is not readable JSON: {TOO_DEEP}"):
+        run_config(tmp_path)
+
+
+def test_a_run_records_read_for_provenance_or_a_sweep_state_survive_deep_text(tmp_path):
+    """What is read only to be kept (the commits and environments of config.json) or shown
+    (a run's state in sweep.json) is dropped, not a traceback, when it cannot be parsed."""
+    from teac_np.analysis.runs import sweep_state
+    from teac_np.training.provenance import recorded_commits, recorded_environments
+
+    run = tmp_path / "seed=0"
+    run.mkdir()
+    (run / "config.json").write_text(DEEP_JSON)
+    (tmp_path / "sweep.json").write_text(DEEP_JSON)
+    assert recorded_commits(run) == [] and recorded_environments(run) == []
+    assert sweep_state(run) is None
+
+
+def test_sweep_spec_and_record_that_cannot_be_parsed_are_one_line(tmp_path, capsys):
+    spec = tmp_path / "spec.toml"
+    spec.write_text("x = " + "[" * 50_000)
+    _refused(capsys, ["sweep", spec, "--out", tmp_path / "s"], spec, "not valid TOML",
+             TOO_DEEP)
+    spec.write_text(f"[base]\nseed = {LONG_INT}\n")
+    _refused(capsys, ["sweep", spec, "--out", tmp_path / "s"], spec, "not valid TOML",
+             TOO_LONG)
+    spec.write_text('[base]\nenv = "Pendulum-v1"\ntotal_steps = 100\n')
+    (tmp_path / "s").mkdir()
+    (tmp_path / "s" / "sweep.json").write_text(DEEP_JSON)
+    _refused(capsys, ["sweep", spec, "--out", tmp_path / "s"], tmp_path / "s" / "sweep.json",
+             "not a sweep record", TOO_DEEP)

@@ -127,6 +127,8 @@ def _rng_edit(text, inc=0, **fields):
     ("rng.batch_rng", lambda a: _rng_edit(a, inc=-1), "rng.batch_rng state.inc is even"),
     ("env.rng", lambda a: _rng_edit(a, has_uint32=7), "env.rng has_uint32 = 7"),
     ("rng.eval_env", lambda a: np.array("{}"), "rng.eval_env is not a generator state"),
+    ("env.rng", lambda a: np.array("[" * 50_000), "env.rng is not a generator state: "
+                                                  "UnreadableText: nested more than 32"),
     # the normalisers: bounds under which their arithmetic cannot overflow, and their counts
     ("ppo.obs_rms.var", _set(0, 1e300), "ppo.obs_rms.var[0] = 1e+300 is out of range: must be "
                                         "in [0, 1e+200]"),

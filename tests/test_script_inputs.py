@@ -20,6 +20,7 @@ from test_hostile_files import _npy, assert_one_line_error
 @pytest.mark.parametrize("text, words", [
     (None, "no such file"),
     ("{", "not a sweep record"),
+    ("[" * 50_000, "nested more than 32 levels deep"),
     ('{"runs": []}', "runs is not a table"),
     ('{"runs": {"../../outside": {"state": "finished"}}}', "is not a path inside the sweep"),
     ('{"runs": {"label=a/../../x": {"state": "finished"}}}', "is not a path inside the sweep"),

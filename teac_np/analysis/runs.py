@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from teac_np.analysis.progress_csv import read_progress
+from teac_np.training.checkpoint_checks import UnreadableText, parse_json
 
 PER_RUN_FIELDS = ("seed", "total_steps", "blas_threads")  # differ between seeds, not setups
 
@@ -25,9 +26,9 @@ def read_config(run_dir):
     if not path.exists():
         return {}
     try:
-        data = json.loads(path.read_text())
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path} is not readable JSON: {exc}") from exc
+        data = parse_json(path.read_bytes())
+    except UnreadableText as exc:
+        raise ValueError(f"{path} is not readable JSON: {exc}") from None
     if not isinstance(data, dict) or not isinstance(data.get("config"), dict):
         raise ValueError(f"{path} has no \"config\" object")
     for key, value in data["config"].items():
@@ -94,7 +95,7 @@ def sweep_state(run_dir):
         record = parent / "sweep.json"
         if record.is_file():
             try:
-                runs = json.loads(record.read_text()).get("runs", {})
+                runs = parse_json(record.read_bytes()).get("runs", {})
                 entry = runs.get(run_dir.relative_to(parent).as_posix(), {})
             except (OSError, ValueError, AttributeError):
                 return None

@@ -11,9 +11,7 @@ rules, so a run never writes a file its resume would refuse. The metadata says
 
 from __future__ import annotations
 
-import json
 from collections import deque
-from pathlib import Path
 
 import numpy as np
 
@@ -134,16 +132,7 @@ def _restore(setter, path, key, *args):
 
 def run_config(run_dir, total_steps=None):
     """The PPO run's validated config from its ``config.json``."""
-    path = Path(run_dir) / "config.json"
-    try:
-        data = json.loads(path.read_text())
-        values = dict(data["config"])
-    except FileNotFoundError:
-        raise rundir.RunDirError(f"{path} is missing; the run cannot be resumed") from None
-    except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as exc:
-        raise rundir.RunDirError(f"{path} holds no readable config: {exc}") from exc
-    if total_steps is not None:
-        values["total_steps"] = int(total_steps)
+    path, values = rundir.recorded_config(run_dir, total_steps)
     try:
         return ppo_from_dict(values)
     except (TypeError, ValueError) as exc:

@@ -43,7 +43,9 @@ from numpy.lib import format as npy
 
 from teac_np.training.checkpoint_checks import (
     CheckpointError,
+    UnreadableText,
     check_dtype,
+    parse_json,
     shape_fits,
     spec_shape,
 )
@@ -248,9 +250,9 @@ def _meta(path, zf, members):
     if text.dtype.kind != "U":
         raise CheckpointError(f"{path} has unreadable metadata (not text)")
     try:
-        meta = json.loads(str(text))
-    except json.JSONDecodeError as exc:
-        raise CheckpointError(f"{path} has unreadable metadata: {exc}") from exc
+        meta = parse_json(str(text))
+    except UnreadableText as exc:
+        raise CheckpointError(f"{path} has unreadable metadata (__meta__): {exc}") from None
     if not isinstance(meta, dict) or meta.get("format") not in (FORMAT, FORMAT_1):
         raise CheckpointError(f"{path} is not a {FORMAT} (or {FORMAT_1}) file")
     return meta

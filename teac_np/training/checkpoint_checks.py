@@ -3,11 +3,81 @@
 ``checkpoint`` reads a file without trusting it and re-exports these names; the loaders then
 hold each array to the live object's (:func:`check_against`) and each counter and value to
 its valid range (:func:`check_range`; the rules of a TEAC run are in ``state_ranges``).
+
+The JSON and TOML text of any file teac-np reads (a checkpoint's metadata and generator
+states, a run's ``config.json``, a sweep's spec and record) is parsed by :func:`parse_json`
+and :func:`parse_toml`, whose one failure is a :class:`UnreadableText` the reader turns into
+its own one-line error naming the file.
 """
 
 from __future__ import annotations
 
+import json
+import sys
+import tomllib
+
 import numpy as np
+
+# The deepest nesting of lists and objects (tables) a file read may hold. teac-np writes at
+# most 5 levels (sweep.json: runs, a run, its config, hidden); deeper text is refused, so
+# nothing that later walks a value read (its repr in a message, json.dumps) can recurse out.
+MAX_DEPTH = 32
+
+
+class UnreadableText(ValueError):
+    """JSON or TOML text read from a file that cannot be used: malformed, nested too deeply,
+    or holding an integer too long for Python to convert."""
+
+
+def parse_json(text):
+    """The value of the JSON ``text`` (str or bytes) of a file that is not trusted.
+
+    Every way it can fail is an :class:`UnreadableText` with a one-line reason: malformed
+    text, nesting deeper than :data:`MAX_DEPTH` (or so deep that the parser recurses out:
+    50,000 ``[``), an integer of more digits than Python converts (4,300).
+    """
+    try:
+        value = json.loads(text)
+    except (RecursionError, ValueError) as exc:
+        raise UnreadableText(_reason(exc)) from None
+    return _within_depth(value)
+
+
+def parse_toml(data):
+    """The table of the TOML ``data`` (bytes) of a file that is not trusted, failing as
+    :func:`parse_json` does."""
+    try:
+        value = tomllib.loads(data.decode())
+    except (RecursionError, ValueError) as exc:
+        raise UnreadableText(_reason(exc)) from None
+    return _within_depth(value)
+
+
+def _too_deep():
+    return f"nested more than {MAX_DEPTH} levels deep"
+
+
+def _reason(exc):
+    """A parser's failure in one line: too deep (RecursionError), an integer beyond Python's
+    digit limit, or the parser's (JSONDecodeError, TOMLDecodeError, UnicodeDecodeError)."""
+    if isinstance(exc, RecursionError):
+        return _too_deep()
+    if str(exc).startswith("Exceeds the limit"):
+        return f"holds an integer of more than {sys.get_int_max_str_digits()} digits"
+    return " ".join(str(exc).split())
+
+
+def _within_depth(value):
+    """``value``, after checking (without recursion) that its lists and dicts nest at most
+    :data:`MAX_DEPTH` deep."""
+    stack = [(value, 1)] if isinstance(value, dict | list) else []
+    while stack:
+        item, depth = stack.pop()
+        if depth > MAX_DEPTH:
+            raise UnreadableText(_too_deep())
+        children = item.values() if isinstance(item, dict) else item
+        stack.extend((c, depth + 1) for c in children if isinstance(c, dict | list))
+    return value
 
 
 class CheckpointError(ValueError):

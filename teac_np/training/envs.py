@@ -11,6 +11,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.wrappers import TimeLimit
 
+from teac_np.training.checkpoint_checks import UnreadableText, parse_json
+
 
 class EnvError(ValueError):
     """An environment id that cannot be used for TEAC (unknown, or not a Box action space)."""
@@ -107,9 +109,9 @@ def rng_state_json(gen):
 def set_rng_state_json(gen, text):
     """Inverse of :func:`rng_state_json`; any malformed state is a ValueError."""
     try:
-        state = json.loads(str(text))
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"generator state is not JSON: {exc}") from exc
+        state = parse_json(str(text))
+    except UnreadableText as exc:
+        raise ValueError(f"generator state is not JSON: {exc}") from None
     found = state.get("bit_generator") if isinstance(state, dict) else state
     if found != type(gen.bit_generator).__name__:
         raise ValueError(f"generator state is for {found!r}")

@@ -13,6 +13,7 @@ import subprocess
 from pathlib import Path
 
 from teac_np import __version__
+from teac_np.training.checkpoint_checks import parse_json
 
 PACKAGE_DIR = Path(__file__).resolve().parents[1]
 
@@ -97,7 +98,7 @@ def recorded_environments(run_dir):
 def _recorded(run_dir, key, kind):
     """The entries of type ``kind`` of the list ``key`` in a run's ``config.json``."""
     try:
-        entries = json.loads((Path(run_dir) / "config.json").read_text()).get(key, [])
+        entries = parse_json((Path(run_dir) / "config.json").read_bytes()).get(key, [])
         return [e for e in entries if isinstance(e, kind)]
     except (OSError, ValueError, AttributeError, TypeError):
         return []

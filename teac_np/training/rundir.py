@@ -15,12 +15,12 @@ from __future__ import annotations
 
 import csv
 import fcntl
-import json
 import os
 from pathlib import Path
 
 from teac_np.training import state_ranges
 from teac_np.training.checkpoint import CheckpointError
+from teac_np.training.checkpoint_checks import UnreadableText, parse_json
 from teac_np.training.config import from_dict
 
 LOCK_NAME = "run.lock"
@@ -92,21 +92,30 @@ class RunLock:
         self.release()
 
 
-def run_config(run_dir, total_steps=None):
-    """The run's validated config from ``config.json`` (with a new step budget, if given)."""
+def recorded_config(run_dir, total_steps=None):
+    """``(path, values)``: the path of the run's ``config.json`` and its ``config`` object
+    (with a new step budget, if given), read without trusting the file: a missing,
+    unreadable (malformed, too deeply nested, an integer too long) or shapeless file is a
+    one-line RunDirError naming it. The values are not validated yet."""
     path = Path(run_dir) / "config.json"
     try:
-        data = json.loads(path.read_text())
+        data = parse_json(path.read_bytes())
     except FileNotFoundError:
         raise RunDirError(f"{path} is missing; it is the run's record of its config, so "
                           "the run cannot be resumed without it") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise RunDirError(f"{path} is not readable JSON: {exc}") from exc
+    except (OSError, UnreadableText) as exc:
+        raise RunDirError(f"{path} is not readable JSON: {exc}") from None
     if not isinstance(data, dict) or not isinstance(data.get("config"), dict):
         raise RunDirError(f"{path} has no \"config\" object")
     values = dict(data["config"])
     if total_steps is not None:
         values["total_steps"] = int(total_steps)
+    return path, values
+
+
+def run_config(run_dir, total_steps=None):
+    """The run's validated config from ``config.json`` (with a new step budget, if given)."""
+    path, values = recorded_config(run_dir, total_steps)
     try:
         return from_dict(values)
     except (TypeError, ValueError) as exc:

@@ -37,11 +37,10 @@ The loop (``Trainer._state``), on resume:
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 
 from teac_np.training.checkpoint import CheckpointError, check_range
+from teac_np.training.checkpoint_checks import parse_json
 from teac_np.training.progress import DIAG_KEYS, INTERVAL_KEYS
 
 GENERATORS = ("rng.batch_rng", "rng.action_rng", "rng.agent", "rng.eval_env",
@@ -172,7 +171,7 @@ def check_generator(text, key, path):
     increment, its buffered 32-bit word flag and word. numpy accepts an even increment, a
     flag of 7 or a float state; none of them is a state numpy's own seeding makes."""
     try:
-        state = json.loads(str(text))
+        state = parse_json(str(text))
         inner = state["state"]
         fields = {"state.state": inner["state"], "state.inc": inner["inc"],
                   "has_uint32": state["has_uint32"], "uinteger": state["uinteger"]}

@@ -19,6 +19,7 @@ import threading
 import time
 from pathlib import Path
 
+from teac_np.training.checkpoint_checks import parse_json
 from teac_np.training.provenance import recorded_commits
 from teac_np.training.rundir import RunLock
 from teac_np.training.runner import (
@@ -92,7 +93,7 @@ class Sweep:
 def _merge_record(path, fresh):
     """The saved record, after checking it holds the same runs as the spec."""
     try:
-        saved = json.loads(path.read_text())
+        saved = parse_json(path.read_bytes())
         runs = saved["runs"]
         if not isinstance(runs, dict):
             raise TypeError("runs is not a table")

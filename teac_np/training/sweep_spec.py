@@ -30,11 +30,11 @@ import dataclasses
 import itertools
 import math
 import re
-import tomllib
 import typing
 from dataclasses import dataclass
 from pathlib import Path
 
+from teac_np.training.checkpoint_checks import UnreadableText, parse_toml
 from teac_np.training.config import VARIANTS, TEACConfig, make_config
 from teac_np.training.envs import EnvError, trusted_env_id
 from teac_np.training.peer_config import is_peer, make_peer_config
@@ -99,13 +99,12 @@ def load_spec(path):
     """The parsed TOML of ``path`` (a dict), or a SpecError naming the file."""
     path = Path(path)
     try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
+        return parse_toml(path.read_bytes())
     except FileNotFoundError:
         raise SpecError(f"{path}: no such spec file") from None
-    except (OSError, UnicodeDecodeError) as exc:
+    except OSError as exc:
         raise SpecError(f"{path}: cannot read: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
+    except UnreadableText as exc:
         raise SpecError(f"{path}: not valid TOML: {exc}") from None
 
 
