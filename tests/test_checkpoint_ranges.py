@@ -11,7 +11,7 @@ import shutil
 
 import numpy as np
 import pytest
-from helpers_train import TINY_FLAGS
+from helpers_train import TINY_FLAGS, tiny_config
 from test_hostile_files import assert_one_line_error, run_cli
 
 from teac_np import cli
@@ -19,6 +19,7 @@ from teac_np.core.agent import TEACAgent
 from teac_np.training import checkpoint, evaluate
 from teac_np.training.checkpoint import CheckpointError, check_range
 from teac_np.training.config import make_config
+from teac_np.training.loop import Trainer
 
 
 @pytest.mark.parametrize("value, bounds, words", [
@@ -158,6 +159,18 @@ RESUME_CASES = [  # (edit, the words of the message); the run is at step 600, 45
     (rng("rng.batch_rng", lambda s: s.pop("has_uint32")), "rng.batch_rng is not a generator"),
     (rng("rng.agent", lambda s: s.pop("bit_generator")), "rng.agent is not a generator state: "
                                                           "KeyError: 'bit_generator'"),
+    (put("loop.obs", 1e300, 0), "loop.obs is not buffer.next_obs[599], the next state of the "
+                                "last step, though the episode goes on"),
+    (put("loop.floats", 1e300, 0), "loop.floats[0] (episode return) = 1e+300, but the 9 "
+                                   "rewards of the episode in progress sum to"),
+    (put("buffer.done", 1.0, 595), "buffer.done[595] = 1.0 inside the episode in progress"),
+    (put("alpha_opt.params", 1.5, 0), "alpha_opt.params[0] = 1.5 gives alpha = max(0, params) "
+                                      "= 1.5, not duals[0]"),
+    (put("beta_opt.params", -50.0, 0), "beta_opt.params[0] = -50.0 gives beta = exp(params)"),
+    (put("env.sim_state", 1e300, 3), "env.sim_state[3] = 1e+300 is out of range: must be in "
+                                     "[-10000000000.0, 10000000000.0] (MuJoCo's mjMAXVAL"),
+    (put("env.sim_state", -1.0, 0), "env.sim_state[0] (time) = -1.0 is out of range: must be "
+                                    ">= 0"),
     (info(interval_updates=1e9), "last_info.interval_updates = 1000000000.0"),
     (info(interval_updates=0.5), "last_info.interval_updates = 0.5"),
     (info(interval_updates=True), "last_info.interval_updates = True is not a number"),
@@ -195,6 +208,8 @@ FIXED_ALPHA_CASES = [
     (put("alpha_opt.m", 0.1, 0), "alpha_opt.m[0] = 0.1 is out of range: must be 0 (Adam has "
                                  "taken no step)"),
     (put("alpha_opt.v", 0.1, 0), "alpha_opt.v[0] = 0.1"),
+    (put("alpha_opt.params", 0.1, 0), "alpha_opt.params[0] = 0.1 is out of range: must be 0 "
+                                      "(Adam has taken no step)"),
 ]
 
 
@@ -207,6 +222,43 @@ def test_a_dual_that_is_not_learned_keeps_its_init_and_its_adam_unstepped(
     assert cli.main(["train", "--resume", str(run), "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and f"{path}: " in err and words in err, err
+
+
+@pytest.fixture(scope="module")
+def at_episode_start(tmp_path_factory):
+    """The teac run stopped (as by Ctrl-C) at its first step from 300 on that ends an
+    episode: loop.obs is the next episode's first observation, from the reset."""
+    trainer = Trainer(tiny_config("teac"), tmp_path_factory.mktemp("start") / "run")
+    env_step = trainer._env_step
+
+    def stepping():
+        env_step()
+        trainer._stop = trainer.t + 1 >= 300 and trainer.ep_len == 0
+
+    trainer._env_step = stepping
+    trainer.run(progress=False)
+    assert trainer.ep_len == 0 and 300 <= trainer.t < 600
+    return trainer.out
+
+
+def test_at_an_episodes_start_the_observation_is_the_one_the_saved_simulator_gives(
+        tmp_path, at_episode_start, teac_run, capsys):
+    """Right after a reset loop.obs is not in the buffer, but it is the observation of the
+    restored simulator state; the unedited file resumes to exactly the uninterrupted run."""
+    run = shutil.copytree(at_episode_start, tmp_path / "edited")
+    path = _edit(run, lambda arrays, meta: arrays["loop.obs"].__setitem__(0, 1e300))
+    assert cli.main(["train", "--resume", str(run), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"{path}: loop.obs[0] = 1e+300, but the episode has just " \
+        "begun (loop.counters[1] = 0) and the saved simulator state's observation" in err, err
+    run = shutil.copytree(at_episode_start, tmp_path / "control")
+    assert cli.main(["train", "--resume", str(run), "--no-progress"]) == 0, capsys.readouterr()
+    resumed, _ = checkpoint.load(run / "checkpoint.npz")
+    straight, _ = checkpoint.load(teac_run / "checkpoint.npz")
+    assert sorted(resumed) == sorted(straight)
+    for key in straight:
+        if key != "loop.floats":  # elapsed seconds differ
+            np.testing.assert_array_equal(resumed[key], straight[key], err_msg=key)
 
 
 def test_the_untouched_runs_resume_and_their_checks_pass(tmp_path, teac_run, fixed_alpha_run,

@@ -145,6 +145,18 @@ def test_huge_declared_shape_and_sizes_are_refused_before_allocation(tmp_path, p
             load_agent(path)
 
 
+def test_an_observation_outside_the_observation_space_is_refused(tmp_path, pendulum, capsys):
+    """Pendulum-v1's observation is (cos θ, sin θ, θ') with |θ'| ≤ 8."""
+    run = shutil.copytree(pendulum, tmp_path / "run")
+    arrays, meta = checkpoint.load(run / "checkpoint.npz")
+    arrays["loop.obs"][2] = 9.0
+    checkpoint.save(run / "checkpoint.npz", arrays, meta)
+    assert cli.main(["train", "--resume", str(run), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "loop.obs[2] = 9.0 is out of range: must be in [-8.0, 8.0] " \
+        "(the environment's observation space)" in err, err
+
+
 def test_unknown_member_is_refused_unread(tmp_path, pendulum):
     path = shutil.copy(pendulum / "checkpoint.npz", tmp_path / "checkpoint.npz")
     with zipfile.ZipFile(path, "a") as zf:

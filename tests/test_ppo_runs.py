@@ -29,14 +29,15 @@ def _rows(path):
             csv.DictReader(open(path))]
 
 
-def _stopped_at(config, out, step):
-    """A run stopped (as by Ctrl-C) after ``step`` steps, mid-rollout."""
+def _stopped_at(config, out, step, until=lambda trainer: True):
+    """A run stopped (as by Ctrl-C) after ``step`` steps, mid-rollout (or at the first step
+    from there on where ``until(trainer)`` holds)."""
     trainer = PPOTrainer(config, out)
     env_step = trainer.env_step
 
     def stepping():
         env_step()
-        trainer._stop = trainer.t >= step
+        trainer._stop = trainer.t >= step and until(trainer)
 
     trainer.env_step = stepping
     return trainer.run(progress=False)
@@ -56,6 +57,22 @@ def test_ppo_resume_is_exact_with_normalisers_and_rollout_position(straight, tmp
     assert np.array_equal(resumed.agent.obs_norm.rms.var, straight.agent.obs_norm.rms.var)
     assert resumed.rewards.rms.var == straight.rewards.rms.var
     assert resumed.rewards.ret == straight.rewards.ret
+    assert _rows(tmp_path / "b" / "progress.csv") == _rows(straight.out / "progress.csv")
+
+
+def test_ppo_at_an_episodes_start_the_observation_is_the_one_the_saved_simulator_gives(
+        straight, tmp_path, capsys):
+    """Stopped right after a reset, the loop's normalised observation is that of the
+    restored simulator state under the saved statistics: an edited one is refused, and the
+    file as written resumes to exactly the uninterrupted run."""
+    stopped = _stopped_at(make_ppo_config(**SMALL), tmp_path / "b", 900,
+                          until=lambda trainer: trainer.ep_len == 0)
+    assert stopped.ep_len == 0 and 900 <= stopped.t < 1024
+    run = _hostile(stopped, tmp_path, "loop.obs_n", _shift(4, 1e-9))
+    _assert_resume_refused(run, capsys, "loop.obs_n[4] = ", "but the episode has just begun "
+                           "(loop.counters[1] = 0) and the saved simulator state's observation")
+    resumed = resume(tmp_path / "b").run(progress=False)
+    assert np.array_equal(resumed.agent.flat, straight.agent.flat)
     assert _rows(tmp_path / "b" / "progress.csv") == _rows(straight.out / "progress.csv")
 
 
@@ -81,6 +98,13 @@ def _hostile(straight, tmp_path, key, value):
 def _set(index, value):
     def edit(a):
         a.reshape(-1)[index] = value
+        return a
+    return edit
+
+
+def _shift(index, by):
+    def edit(a):
+        a.reshape(-1)[index] += by
         return a
     return edit
 
@@ -142,10 +166,88 @@ def _rng_edit(text, inc=0, **fields):
 def test_ppo_hostile_checkpoint_is_refused_in_one_line(straight, tmp_path, capsys, key, edit,
                                                       words):
     run = _hostile(straight, tmp_path, key, edit)
+    _assert_resume_refused(run, capsys, words)
+
+
+def _assert_resume_refused(run, capsys, *words):
     code = cli.main(["train", "--resume", str(run), "--steps", "2000", "--progress", "none"])
     err = capsys.readouterr().err
     assert code == 2
-    assert err.count("\n") == 1 and words in err and "Traceback" not in err, err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    assert all(w in err for w in words), (words, err)
+
+
+@pytest.fixture(scope="module")
+def midway15(tmp_path_factory):
+    """A run with episodes cut at 15 steps, stopped at step 900: rollout.pos = 132, 14 steps
+    into an episode (rows 118-131; row 117 ended the one before), truncations at rows 21,
+    36, 64, 90 and 105 below pos."""
+    config = make_ppo_config(**{**SMALL, "max_episode_steps": 15})
+    return _stopped_at(config, tmp_path_factory.mktemp("ppo15") / "run", 900)
+
+
+def _not_ended(row):
+    return lambda arrays, meta: [arrays[f"rollout.{k}"].__setitem__(row, 0.0)
+                                 for k in ("terminated", "ended")]
+
+
+MIDWAY_CASES = [
+    ("rollout.logp", _set(5, 1e300), "rollout.logp[5] = 1e+300, but the saved parameters "
+                                     "(ppo.params) give"),
+    ("rollout.logp", _shift(5, 5.0), "rollout.logp[5] = "),
+    ("rollout.val", _set(7, 1e150), "rollout.val[7] = 1e+150, but the saved parameters"),
+    ("rollout.boot", _set(3, 0.5), "rollout.boot[3] = 0.5 on a row that was not truncated"),
+    ("rollout.boot", _set(21, 1e300), "rollout.boot[21] = 1e+300 beyond"),
+    ("rollout.ended", _set(125, 1.0), "rollout.ended[125] = 1.0 inside the episode in "
+                                      "progress (its 14 steps so far"),
+    (None, _not_ended(117), "rollout.ended[117] = 0.0 at step 886, the step before the episode "
+                            "in progress"),
+    ("env.sim_state", _set(3, 1e300), "env.sim_state[3] = 1e+300 is out of range: must be in "
+                                      "[-10000000000.0, 10000000000.0] (MuJoCo's mjMAXVAL"),
+    ("env.sim_state", _set(0, -1.0), "env.sim_state[0] (time) = -1.0 is out of range"),
+]
+
+
+@pytest.mark.parametrize("key, edit, words", MIDWAY_CASES,
+                         ids=[f"{c[0]}-{i}" for i, c in enumerate(MIDWAY_CASES)])
+def test_ppo_rollout_rows_a_run_could_not_write_are_refused(midway15, tmp_path, capsys, key,
+                                                           edit, words):
+    """The rows below rollout.pos were sampled by the saved parameters (log π and V are
+    recomputed), boot is V(s') only at a truncation, and the rows of the episode in progress
+    did not end it."""
+    run = (_edited(midway15, tmp_path, edit) if key is None else
+           _hostile(midway15, tmp_path, key, edit))
+    _assert_resume_refused(run, capsys, words)
+
+
+def test_ppo_episode_return_is_the_sum_of_its_rewards_without_reward_scaling(tmp_path,
+                                                                            capsys):
+    """With norm_reward off the rollout holds the rewards themselves, and the episode in
+    progress (14 steps, in rows 118-131) returned their sum; the scaled rewards of the
+    default tell nothing of it, so there the return is only finite."""
+    config = make_ppo_config(**{**SMALL, "max_episode_steps": 15, "norm_reward": False})
+    raw = _stopped_at(config, tmp_path / "raw", 900)
+    run = _hostile(raw, tmp_path, "loop.floats", _shift(0, 1e-6))
+    _assert_resume_refused(run, capsys, "loop.floats[0] (episode return) = ",
+                           "but the 14 rewards of the episode in progress sum to")
+    assert cli.main(["train", "--resume", str(raw.out), "--steps", "1000", "--progress",
+                     "none"]) == 0, capsys.readouterr().err  # control: the file as written
+
+
+def test_ppo_rows_no_step_has_written_are_zero(tmp_path, capsys):
+    """In the first rollout (stopped at step 100 of 256) rows 100-255 are as the rollout was
+    made: 0."""
+    out = tmp_path / "early"
+    _stopped_at(make_ppo_config(**SMALL), out, 100)
+    path = out / "checkpoint.npz"
+    arrays, meta = checkpoint.load(path)
+    for key, index, words in (("rollout.val", 200, "rollout.val[200] = 0.25"),
+                              ("rollout.obs", (150, 3), "rollout.obs[150, 3] = 0.25")):
+        edited = {k: np.array(v, copy=True) for k, v in arrays.items()}
+        edited[key][index] = 0.25
+        checkpoint.save(path, edited, {k: v for k, v in meta.items() if k != "format"})
+        _assert_resume_refused(out, capsys, f"{words} in a row no step has written yet (step "
+                                            "100 of the first rollout)")
 
 
 @pytest.fixture(scope="module")

@@ -9,6 +9,8 @@ for the policy's head and 1 for the value head (the 37 details' MuJoCo set).
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 
 from teac_np.core import nn
@@ -160,6 +162,20 @@ class PPOAgent:
                 "ppo.opt.v": self.opt.v.copy(), "ppo.opt.t": np.array(self.opt.t, np.int64),
                 "ppo.n_updates": np.array(self.n_updates, np.int64),
                 **self.obs_norm.rms.state("ppo.obs_rms")}
+
+    def outputs_of(self, flat, obs_n, act):
+        """``(log π(act|s), V(s), bound)`` under the parameters ``flat`` (laid out as
+        ``self.flat``, e.g. a checkpoint's before it is loaded; this agent's own are
+        untouched) at normalised states (B, S) and actions (B, A): log π and V (B,) as
+        :meth:`sample` computes them, and ``bound`` the largest |V| these parameters give
+        at any state: Σ|w| + |b| of the value head, whose inputs (tanh) lie in [−1, 1]."""
+        actor, critic = copy.copy(self.actor), copy.copy(self.critic)
+        actor._bind(flat[self.slices[0]])
+        critic._bind(flat[self.slices[2]])
+        mu, v = actor.predict(obs_n), critic.predict(obs_n)[:, 0]
+        W, b, _ = critic.layers[-1]
+        bound = float(np.abs(W).sum(dtype=np.float64) + np.abs(b).sum(dtype=np.float64))
+        return L.gaussian_log_prob(act, mu, flat[self.slices[1]]), v, bound
 
     def load_state(self, arrays, path="checkpoint"):
         """Restore (shapes and finiteness checked by the caller); a value out of its range is

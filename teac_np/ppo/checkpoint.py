@@ -22,6 +22,7 @@ from teac_np.training import checkpoint, rundir
 from teac_np.training.checkpoint import CheckpointError, Rows, Upto
 from teac_np.training.envs import (
     env_state,
+    reset_observation,
     restore_env_state,
     rng_state_json,
     set_rng_state_json,
@@ -29,6 +30,7 @@ from teac_np.training.envs import (
 from teac_np.training.loop import TrainingError
 from teac_np.training.ppo_config import ppo_from_dict
 from teac_np.training.provenance import write_run_config
+from teac_np.training.state_ranges import check_reset_observation
 
 FLOATS = ("ep_return", "elapsed", "last_eval")
 NAN_BEFORE_FIRST_EVAL = {"loop.floats": [FLOATS.index("last_eval")]}
@@ -112,6 +114,10 @@ def load(trainer, arrays, path="checkpoint"):
     if "env.sim_state" not in arrays:
         raise CheckpointError(f"{path}: exact resume of PPO needs a MuJoCo environment")
     _restore(restore_env_state, path, "env.sim_state, env.rng", trainer.env, arrays)
+    if trainer.ep_len == 0:
+        reset = reset_observation(trainer.env)
+        check_reset_observation(trainer.obs_n, None if reset is None else
+                                trainer.agent.obs_norm(reset), "loop.obs_n", path)
     trainer.saved_step = trainer.t
     rundir.truncate_progress(trainer.out / "progress.csv", trainer.t, PPO_COLUMNS)
 

@@ -28,12 +28,22 @@ The loop (``ppo.checkpoint.state``), on resume:
   episode limit); rollouts ⌊t/N⌋, and ``rollout.pos`` t mod N (a full rollout is updated
   before anything is saved).
 - ``loop.floats`` and ``loop.recent``: as TEAC's (elapsed ≥ 0, last_eval NaN exactly while
-  t < E, min(episodes, 10) recent returns).
-- ``loop.obs_n`` and ``rollout.obs`` in ±``obs_clip`` with ``norm_obs``; ``rollout.rew`` in
-  ±``reward_clip`` with ``norm_reward``; ``rollout.terminated``, ``rollout.ended`` flags.
+  t < E, min(episodes, 10) recent returns); the episode return, without ``norm_reward``, the
+  sum of the episode's rewards in the rollout (with it only finite: the rows hold scaled
+  rewards).
+- ``loop.obs_n`` and ``rollout.obs`` in ±``obs_clip`` with ``norm_obs``; ``loop.obs_n`` at an
+  episode's start the normalised observation of the restored simulator state.
+  ``rollout.rew`` in ±``reward_clip`` with ``norm_reward``; ``rollout.terminated``,
+  ``rollout.ended`` flags.
+- the rollout's rows (:func:`_check_rows`): step s in row s mod N, rows no step wrote yet
+  0; ``rollout.boot`` 0 except at a truncation (ended, not terminated); no step of the
+  episode in progress ended, the one before it did; below ``rollout.pos``, log π and V
+  those of the saved parameters at the row's state and action (within
+  :data:`OUTPUT_TOL`), and a truncation's boot at most the largest |V| they give.
 - ``ppo.ret_rms``: with ``norm_reward``, count 1e-4 + t (one return per step), G (``.ret``)
   0 when the episode length is 0; without, the prior and G = 0; |G| ≤ 10^100.
-- ``env.elapsed_steps`` and the generators ``rng.*``, ``env.rng``: as TEAC's.
+- ``env.elapsed_steps``, ``env.sim_state`` and the generators ``rng.*``, ``env.rng``: as
+  TEAC's.
 - the metadata's ``last_info`` (:func:`check_last_info`).
 """
 
@@ -45,7 +55,7 @@ import numpy as np
 
 from teac_np.ppo import normalize
 from teac_np.ppo.progress import UPDATE_KEYS
-from teac_np.ppo.rollout import check_flags
+from teac_np.ppo.rollout import FIELDS, check_flags
 from teac_np.training import state_ranges
 from teac_np.training.checkpoint import CheckpointError, check_range
 from teac_np.training.ppo_config import LOG_STD_BOUND
@@ -54,6 +64,13 @@ GENERATORS = ("rng.batch_rng", "rng.action_rng", "rng.eval_env", "env.rng")
 # last_info: (low, high) of the diagnostics with a bound besides finiteness.
 INFO_BOUNDS = {"value_loss": (0, None), "approx_kl": (0, None), "grad_norm": (0, None),
                "clip_fraction": (0, 1), "explained_variance": (None, 1)}
+# How far (relative and absolute, |a − b| ≤ tol·(1 + |b|)) log π and V recomputed from a
+# checkpoint's parameters and rollout rows may lie from the values stored at sampling time.
+# The two differ only in the rounding of the matrix products (one row then, the rows in one
+# batch now, which BLAS may sum in another order): at most 7e-16 measured on Hopper-v5's
+# 64x64 networks, float64 and float32 runs alike (the products are float64 in both). 1e-9
+# leaves six orders of magnitude for wider networks, other BLAS builds and thread counts.
+OUTPUT_TOL = 1e-9
 
 
 def check_agent(arrays, agent, path, t=None):
@@ -129,6 +146,11 @@ def check_run(arrays, trainer, path):
     check_range(arrays["ppo.ret_rms.ret"], "ppo.ret_rms.ret", path, low, high,
                 why="the discounted return G: 0 at an episode's start and with norm_reward off")
     state_ranges.check_env_and_generators(arrays, trainer.env, ep_len, path, GENERATORS)
+    _check_rows(arrays, trainer.agent, t, ep_len, path)
+    if not config.norm_reward:  # then rollout.rew holds the rewards themselves
+        rows = state_ranges.last_rows(t, ep_len, n_steps)
+        state_ranges.check_episode_return(arrays, None if rows is None else
+                                          arrays["rollout.rew"][rows], path)
 
 
 def _check_rollout(arrays, config, path):
@@ -140,6 +162,75 @@ def _check_rollout(arrays, config, path):
         check_range(arrays["rollout.rew"], "rollout.rew", path, -config.reward_clip,
                     config.reward_clip, why="a scaled reward, clipped to ±reward_clip")
     check_flags(arrays, path)
+
+
+def _check_rows(arrays, agent, t, ep_len, path):
+    """What the rows of the rollout must hold, given the step t and the episode's length.
+
+    Step s (0-based) is written to row s mod N, so the rows hold the last min(t, N) steps
+    and rows ≥ t are still 0 in the first rollout. ``boot`` is V(s') only at a truncation
+    (ended, not terminated) and 0 elsewhere. The episode in progress has not ended in any
+    of its steps, and the step before it ended one. The rows below ``rollout.pos`` were
+    sampled by the saved parameters: their log π and V are recomputed from ``rollout.obs``
+    and ``rollout.act`` (:data:`OUTPUT_TOL`), and a truncation's ``boot`` there is at most
+    the largest |V| the value network gives.
+    """
+    n = arrays["rollout.ended"].shape[0]
+    pos, ended = t % n, arrays["rollout.ended"]
+    truncated = (ended > 0) & (arrays["rollout.terminated"] == 0)
+    boot = arrays["rollout.boot"]
+    _refuse_rows(path, "rollout.boot", boot, (boot != 0) & ~truncated,
+                 "on a row that was not truncated (rollout.ended 0, or rollout.terminated "
+                 "1): boot is V(s') only at a truncation, 0 elsewhere")
+    if t < n:
+        for name in FIELDS:
+            values = arrays[f"rollout.{name}"]
+            unwritten = np.zeros(values.shape, bool)
+            unwritten[t:] = values[t:] != 0
+            _refuse_rows(path, f"rollout.{name}", values, unwritten,
+                         f"in a row no step has written yet (step {t} of the first "
+                         "rollout): it is 0 there")
+    inside = np.zeros(n, bool)
+    inside[state_ranges.last_rows(t, min(ep_len, t, n), n)] = True
+    _refuse_rows(path, "rollout.ended", ended, inside & (ended != 0),
+                 f"inside the episode in progress (its {ep_len} steps so far, "
+                 "loop.counters[1]): none of them ended it")
+    before = t - ep_len - 1  # the step before the episode, if its row still holds it
+    if before >= max(0, t - n) and not ended[before % n]:
+        raise CheckpointError(f"{path}: rollout.ended[{before % n}] = 0.0 at step {before + 1}, "
+                              f"the step before the episode in progress (of {ep_len} steps, "
+                              "loop.counters[1]): that step ended an episode")
+    if pos == 0:
+        return
+    with np.errstate(all="ignore"):
+        logp, val, bound = agent.outputs_of(arrays["ppo.params"], arrays["rollout.obs"][:pos],
+                                            arrays["rollout.act"][:pos])
+    for key, want in (("rollout.logp", logp), ("rollout.val", val)):
+        got = arrays[key][:pos]
+        with np.errstate(all="ignore"):
+            off = ~(np.abs(got - want) <= OUTPUT_TOL * (1 + np.abs(want)))
+        if off.any():
+            i = int(np.argmax(off))
+            raise CheckpointError(f"{path}: {key}[{i}] = {float(got[i])!r}, but the saved "
+                                  f"parameters (ppo.params) give {float(want[i])!r} at "
+                                  f"rollout.obs[{i}] and rollout.act[{i}]: rows below "
+                                  f"rollout.pos = {pos} were sampled by them (within "
+                                  f"{OUTPUT_TOL:g})")
+    limit = bound * (1 + OUTPUT_TOL)
+    high = np.zeros(n, bool)
+    high[:pos] = truncated[:pos] & ~(np.abs(boot[:pos]) <= limit)
+    _refuse_rows(path, "rollout.boot", boot, high,
+                 f"beyond {limit:.6g}, the largest |V| the saved value network gives (Σ|w| + "
+                 "|b| of its head, whose inputs lie in [-1, 1])")
+
+
+def _refuse_rows(path, key, values, bad, why):
+    """A CheckpointError naming the first element of ``values`` where ``bad`` (of its shape)
+    holds."""
+    if bad.any():
+        index = np.unravel_index(int(np.argmax(bad)), values.shape)
+        where = ", ".join(str(int(i)) for i in index)
+        raise CheckpointError(f"{path}: {key}[{where}] = {float(values[index])!r} {why}")
 
 
 def check_last_info(info, arrays, agent, path):

@@ -143,6 +143,21 @@ def env_state(env):
     }
 
 
+def reset_observation(env):
+    """The observation a reset leaving the simulator in its current state returns, or None.
+
+    A MuJoCo environment's reset sets the state, runs ``mj_forward`` and returns
+    ``_get_obs()``; restoring a state (:func:`restore_env_state`) runs ``mj_forward`` too, so
+    the two are bit-identical right after a reset. Mid-episode they may not be: a step's
+    observation can read quantities (contact forces, body positions) that ``mj_step`` left
+    from before its integration. None for other environments.
+    """
+    base = env.unwrapped
+    if _mujoco(env) is None or not callable(getattr(base, "_get_obs", None)):
+        return None
+    return np.asarray(base._get_obs(), np.float64)
+
+
 def restore_env_state(env, state):
     """Inverse of :func:`env_state` on an environment that has been reset once."""
     mujoco, base = _mujoco(env)

@@ -27,6 +27,7 @@ from teac_np.training.envs import (
     ActionScaler,
     env_state,
     make_env,
+    reset_observation,
     restore_env_state,
     rng_state_json,
     trusted_env_id,
@@ -268,6 +269,9 @@ class Trainer:
             _restore(set_rng, path, key, gen, arrays[key])
         if "env.sim_state" in expected:
             _restore(restore_env_state, path, "env.sim_state, env.rng", self.env, arrays)
+            if self.ep_len == 0:
+                state_ranges.check_reset_observation(self.obs, reset_observation(self.env),
+                                                     "loop.obs", path)
         else:  # not MuJoCo: the episode in progress restarts
             self.obs, _ = self.env.reset()
             self.ep_return, self.ep_len = 0.0, 0

@@ -16,19 +16,29 @@ The agent (``TEACAgent.state``; checked by ``teac-np eval`` too, where t is unkn
 - ``<opt>.t``: Adam steps ``actor_opt`` and ``critic_opt`` once per update, and ``alpha_opt``
   / ``beta_opt`` once per update when that dual is learned: n_updates, else 0.
 - ``<opt>.v`` ≥ 0 (a mean of g²); ``<opt>.m`` and ``<opt>.v`` are 0 while t = 0.
-- the networks and ``<opt>.params`` (overwritten from the dual before each step): finite.
+- the networks: finite. ``alpha_opt.params`` / ``beta_opt.params`` (overwritten from the
+  dual before each step): 0 while that Adam's t = 0, else the parameter whose exp (log) or
+  max(0, ·) (direct) is the dual in ``duals``.
 
 The loop (``Trainer._state``), on resume:
 
 - ``loop.counters`` [t, episode length, episodes]: t in [0, total_steps]; the episode length
   below the environment's episode limit (an episode reaching it ends) and at most t; the
   episodes at most t − the episode length (each finished episode took a step).
-- ``loop.floats`` [episode return, elapsed, last_eval]: the return 0 when the episode length
-  is 0; elapsed seconds ≥ 0; last_eval NaN exactly while t < E (no evaluation yet).
+- ``loop.floats`` [episode return, elapsed, last_eval]: the return the sum of the episode's
+  rewards in the buffer (0 when the episode length is 0; only finite once the buffer no
+  longer holds them all); elapsed seconds ≥ 0; last_eval NaN exactly while t < E (no
+  evaluation yet), else finite.
 - ``loop.recent``: the last min(episodes, 10) episode returns.
-- ``buffer.*``: min(t, capacity) rows, ``buffer.ptr`` = t mod capacity; ``buffer.done`` 0 or 1;
-  ``buffer.act`` in [−1, 1] when the policy is squashed (uniform or tanh actions).
+- ``loop.obs``: within the observation space's bounds; mid-episode the next state of the last
+  transition in the buffer; at an episode's start (MuJoCo) the observation of the restored
+  simulator state, as the reset gave it (:func:`check_reset_observation`).
+- ``buffer.*``: min(t, capacity) rows, ``buffer.ptr`` = t mod capacity; ``buffer.done`` 0 or 1,
+  and 0 in the rows of the episode in progress; ``buffer.act`` in [−1, 1] when the policy is
+  squashed (uniform or tanh actions).
 - ``env.elapsed_steps``: the episode length under a time limit, −1 without one.
+- ``env.sim_state``: within ±10^10, MuJoCo's ``mjMAXVAL`` (past which MuJoCo resets the
+  simulation with a warning of its own), its time ≥ 0.
 - ``rng.*``, ``env.rng``: a PCG64 state (:func:`check_generator`).
 - the metadata's ``last_info`` (:func:`check_last_info`): known keys, finite; losses, KL
   maxima ≥ 0; α, β equal to ``duals``; the counts whole, at most the updates since the last
@@ -46,6 +56,7 @@ from teac_np.training.progress import DIAG_KEYS, INTERVAL_KEYS
 GENERATORS = ("rng.batch_rng", "rng.action_rng", "rng.agent", "rng.eval_env",
               "rng.action_space", "env.rng")
 RECENT = 10  # the loop's deque of recent episode returns
+MUJOCO_MAXVAL = 1e10  # mujoco.mjMAXVAL: a larger position, velocity or acceleration is unstable
 
 
 def scheduled_updates(config, t):
@@ -91,6 +102,29 @@ def check_agent(arrays, config, path, t=None):
             for moment in ("m", "v"):
                 check_range(arrays[f"{prefix}.{moment}"], f"{prefix}.{moment}", path, 0, 0,
                             why="Adam has taken no step")
+    _check_dual_params(arrays, config, path)
+
+
+def _check_dual_params(arrays, config, path):
+    """``alpha_opt.params`` / ``beta_opt.params``: Adam's copy of a dual, overwritten from
+    it before each step, so never used as read; still, it is what the last step left: 0
+    before any step, after one the parameter whose exp (log) or max(0, ·) (direct) is the
+    dual in ``duals``."""
+    if config.dual_optimizer != "adam":
+        return
+    for i, name in enumerate(("alpha", "beta")):
+        key, value = f"{name}_opt.params[0]", float(arrays[f"{name}_opt.params"][0])
+        if int(arrays[f"{name}_opt.t"]) == 0:
+            check_range(value, key, path, 0, 0, why="Adam has taken no step")
+            continue
+        param = config.resolved_beta_param() if name == "beta" else config.dual_param
+        dual = float(arrays["duals"][i])
+        given = float(np.exp(value)) if param == "log" else max(0.0, value)
+        if given != dual:
+            rule = "exp(params)" if param == "log" else "max(0, params)"
+            raise CheckpointError(f"{path}: {key} = {value!r} gives {name} = {rule} = "
+                                  f"{given!r}, not duals[{i}] = {dual!r}: Adam's last step "
+                                  f"set both ({name} parameterised {param})")
 
 
 def check_run(arrays, config, env, path):
@@ -101,6 +135,82 @@ def check_run(arrays, config, env, path):
     check_loop_values(arrays, config, t, ep_len, episodes, path)
     _check_buffer(arrays, config, t, path)
     check_env_and_generators(arrays, env, ep_len, path, GENERATORS)
+    check_observation(arrays["loop.obs"], env, "loop.obs", path)
+    rows = last_rows(t, ep_len, config.buffer_size)
+    check_episode_return(arrays, None if rows is None else arrays["buffer.rew"][rows], path)
+    _check_episode_in_buffer(arrays, config, t, ep_len, path)
+
+
+def last_rows(t, count, size):
+    """The rows of a ring of ``size`` rows that hold the last ``count`` of t steps, in step
+    order (step s, from 0, is in row s mod size), or None when the ring no longer holds
+    them all."""
+    return None if count > min(t, size) else np.arange(t - count, t) % size
+
+
+def check_episode_return(arrays, rewards, path):
+    """``loop.floats[0]``, the return of the episode in progress, is the sum of its rewards
+    ``rewards`` (in step order; None when they are no longer all kept, and then it is only
+    finite). The loop adds the rewards in float64; a buffer may hold them in float32, so
+    the sums may part by that rounding and float64's."""
+    if rewards is None:
+        return
+    ep_return = float(arrays["loop.floats"][0])
+    total = float(np.sum(rewards, dtype=np.float64))
+    scale = float(np.sum(np.abs(rewards), dtype=np.float64))
+    tol = (np.finfo(rewards.dtype).eps + 2 * len(rewards) * np.finfo(np.float64).eps) * scale
+    if not abs(ep_return - total) <= tol:
+        raise CheckpointError(f"{path}: loop.floats[0] (episode return) = {ep_return!r}, but "
+                              f"the {len(rewards)} rewards of the episode in progress sum to "
+                              f"{total!r}")
+
+
+def _check_episode_in_buffer(arrays, config, t, ep_len, path):
+    """No step of the episode in progress terminated it (``buffer.done`` 0 in its rows), and
+    the loop's observation is the next state of its last step."""
+    kept = min(ep_len, t, config.buffer_size)
+    rows = last_rows(t, kept, config.buffer_size)
+    done = arrays["buffer.done"]
+    bad = np.zeros(done.shape, bool)
+    bad[rows] = done[rows] != 0
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise CheckpointError(f"{path}: buffer.done[{i}] = {float(done[i])!r} inside the "
+                              f"episode in progress (its {ep_len} steps so far, "
+                              "loop.counters[1]): none of them ended it")
+    if ep_len:
+        row = (t - 1) % config.buffer_size
+        last = arrays["buffer.next_obs"][row]
+        with np.errstate(over="ignore"):  # 1e300 is inf in a float32 buffer: not equal
+            obs = arrays["loop.obs"].astype(last.dtype)
+        if not np.array_equal(obs, last):
+            raise CheckpointError(f"{path}: loop.obs is not buffer.next_obs[{row}], the next "
+                                  "state of the last step, though the episode goes on")
+
+
+def check_reset_observation(obs, reset_obs, key, path):
+    """At an episode's start, the loop's observation is the one the environment's reset
+    gave: ``reset_obs``, recomputed from the restored simulator (``envs.reset_observation``;
+    None where it cannot be, and then nothing is checked)."""
+    if reset_obs is not None and not np.array_equal(obs, reset_obs):
+        i = int(np.argmax(obs != reset_obs)) if obs.shape == reset_obs.shape else 0
+        raise CheckpointError(f"{path}: {key}[{i}] = {float(obs.reshape(-1)[i])!r}, but the "
+                              "episode has just begun (loop.counters[1] = 0) and the saved "
+                              "simulator state's observation there is "
+                              f"{float(reset_obs.reshape(-1)[i])!r}")
+
+
+def check_observation(obs, env, key, path):
+    """An observation within the environment's observation space, where it is bounded."""
+    space = env.observation_space
+    low, high = (np.broadcast_to(np.asarray(b, np.float64), obs.shape)
+                 for b in (space.low, space.high))
+    bad = (obs < low) | (obs > high)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise CheckpointError(f"{path}: {key}[{i}] = {float(obs[i])!r} is out of range: must "
+                              f"be in [{float(low[i])!r}, {float(high[i])!r}] (the "
+                              "environment's observation space)")
 
 
 def check_counters(arrays, config, env, path):
@@ -129,6 +239,12 @@ def check_env_and_generators(arrays, env, ep_len, path, keys):
         steps = ep_len if _episode_limit(env) is not None else -1
         check_range(arrays["env.elapsed_steps"], "env.elapsed_steps", path, steps, steps,
                     why="the time limit's count of the episode's steps, -1 without one")
+    if "env.sim_state" in arrays:
+        sim = arrays["env.sim_state"]
+        check_range(sim, "env.sim_state", path, -MUJOCO_MAXVAL, MUJOCO_MAXVAL,
+                    why="MuJoCo's mjMAXVAL: beyond it MuJoCo calls the state unstable and "
+                        "silently resets the simulation")
+        check_range(sim[0], "env.sim_state[0] (time)", path, 0, why="the simulator's clock")
     for key in keys:
         if key in arrays:
             check_generator(arrays[key], key, path)
