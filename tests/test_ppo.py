@@ -12,6 +12,7 @@ from teac_np.core import nn
 from teac_np.ppo import losses as L
 from teac_np.ppo.agent import PPOAgent
 from teac_np.ppo.normalize import ObsNormalizer, RewardScaler, RunningMeanStd, count_after
+from teac_np.ppo.trainer import PPOTrainer
 from teac_np.training.checkpoint import CheckpointError
 from teac_np.training.ppo_config import make_ppo_config
 
@@ -56,6 +57,14 @@ def test_ppo_eq7_on_the_kink_the_gradient_is_the_inside_one():
     _, d_r, clipped = L.clipped_surrogate(r, adv, 0.2)
     assert np.allclose(d_r, -adv / 4)
     assert clipped == 0.0  # |r − 1| = ε is not counted as clipped
+
+
+def test_ppo_eq7_the_clip_fraction_counts_only_ratios_strictly_outside():
+    """With ε = 0.25 the boundaries 1.25 and 0.75 are exact in binary (with ε = 0.2,
+    1.2 − 1 rounds below 0.2, and ≥ and > could not be told apart)."""
+    r = np.array([1.25, 0.75, 1.3, 0.7, 1.0])
+    _, _, clipped = L.clipped_surrogate(r, np.ones(5), 0.25)
+    assert clipped == 2 / 5
 
 
 def test_ppo_eq7_advantages_are_normalised_per_minibatch_with_bessels_correction():
@@ -124,8 +133,6 @@ def test_ppo_eq11_eq12_gae_equals_a_direct_sum_over_small_episodes():
 def test_ppo_eq11_truncation_bootstraps_from_v_of_s_prime_and_termination_does_not(tmp_path):
     """In the loop: a time-limit cut stores V(s') of the last observation and GAE uses it;
     a fall (termination) stores nothing and GAE stops at r − V(s)."""
-    from teac_np.ppo.trainer import PPOTrainer
-
     config = make_ppo_config(n_steps=256, n_minibatches=4, max_episode_steps=25,
                              total_steps=512)
     trainer = PPOTrainer(config, tmp_path / "run")
@@ -155,6 +162,106 @@ def test_ppo_eq11_truncation_bootstraps_from_v_of_s_prime_and_termination_does_n
         assert data["adv"][t] == pytest.approx(ro.rew[t] - ro.val[t])
     for t in truncated:
         assert data["adv"][t] == pytest.approx(ro.rew[t] + config.gamma * ro.boot[t] - ro.val[t])
+
+
+def test_ppo_epoch_kl_is_kl_of_the_policy_before_the_epoch_from_the_one_after():
+    """epoch_kl = mean over states of KL(π_before ‖ π_after), the closed form for diagonal
+    Gaussians written out here; the update moves the log-std, so the reverse KL differs."""
+    config = make_ppo_config(n_steps=64, n_minibatches=2, n_epochs=1, lr=3e-2)
+    rng = np.random.default_rng(5)
+    agent = PPOAgent(4, 2, config, rng)
+    obs, act = rng.standard_normal((64, 4)), rng.standard_normal((64, 2))
+    mu_p, ls_p = agent.policy_value(obs)[0], agent.log_std.copy()
+    data = {"obs": obs, "act": act, "logp": L.gaussian_log_prob(act, mu_p, ls_p),
+            "val": agent.value(obs), "adv": rng.standard_normal(64),
+            "ret": rng.standard_normal(64)}
+    info = agent.update(data, np.random.default_rng(6), config.lr)
+    mu_q, ls_q = agent.policy_value(obs)[0], agent.log_std.copy()
+
+    def kl(mu_a, ls_a, mu_b, ls_b):  # KL(N_a ‖ N_b), summed over the action's dimensions
+        return np.mean(np.sum(ls_b - ls_a + (np.exp(2 * ls_a) + (mu_a - mu_b) ** 2)
+                              / (2 * np.exp(2 * ls_b)) - 0.5, axis=1))
+
+    forward, reverse = kl(mu_p, ls_p, mu_q, ls_q), kl(mu_q, ls_q, mu_p, ls_p)
+    assert abs(forward - reverse) > 1e-3 * forward
+    assert info["epoch_kl"] == pytest.approx(forward, rel=1e-10)
+
+
+def _cut_at(trainer, step, terminated, truncated):
+    """Make the environment's step number ``step`` (from 1) end as given; returns a dict
+    whose "obs" is the observation the last step returned (before any reset)."""
+    seen, env_step = {}, trainer.env.step
+
+    def stepping(action):
+        obs, r, term, trunc, info = env_step(action)
+        if trainer.t + 1 == step:
+            term, trunc = terminated, truncated
+        seen["obs"] = obs
+        return obs, r, term, trunc, info
+
+    trainer.env.step = stepping
+    return seen
+
+
+@pytest.mark.parametrize("last", ["truncated", "mid-episode"])
+def test_ppo_loop_gae_at_the_rollouts_end_and_the_explained_variance(tmp_path, last):
+    """The update's advantages against a direct sum (Eq. 11-12) whose values after each step
+    are found independently: the next row's V, V(s') of the last observation at a
+    truncation (spied at each step), and after the rollout's last step V of the state it
+    led to (mid-episode) or of its last observation (a truncation there). The logged
+    explained variance is 1 − Var(R − V)/Var(R) of the returns R = A + V."""
+    config = make_ppo_config(n_steps=64, n_minibatches=2, n_epochs=1, total_steps=64,
+                             eval_every=64, eval_episodes=1, max_episode_steps=15)
+    trainer = PPOTrainer(config, tmp_path / "run")
+    seen = _cut_at(trainer, 64, False, last == "truncated")
+    after, env_step, agent = {}, trainer.env_step, trainer.agent
+
+    def spying():  # V of the state after each step, before the update can change V
+        env_step()
+        i, ro = trainer.rollout.pos - 1, trainer.rollout
+        cut = ro.ended[i] and not ro.terminated[i]
+        after[i] = agent.value(agent.obs_norm(seen["obs"]) if cut else trainer.obs_n)[0]
+
+    trainer.env_step = spying
+    got, update = {}, agent.update
+
+    def capturing(data, rng, lr, orders=None):
+        ro = trainer.rollout
+        nxt = np.where(ro.ended > 0, [after[i] for i in range(64)], np.append(ro.val[1:], 0.0))
+        nxt[63] = after[63]
+        got["want"] = _direct_gae(ro.rew, ro.val, nxt, ro.terminated, ro.ended,
+                                  config.gamma, config.gae_lambda)
+        got["data"] = {k: np.array(v) for k, v in data.items()}
+        return update(data, rng, lr, orders)
+
+    agent.update = capturing
+    trainer.run(progress=False)
+    ro = trainer.rollout
+    assert bool(ro.ended[63]) == (last == "truncated") and not ro.terminated[63]
+    assert np.sum((ro.ended > 0) & (ro.terminated == 0)) >= 2
+    data = got["data"]
+    np.testing.assert_allclose(data["adv"], got["want"], rtol=1e-12, atol=1e-12)
+    ret, val = data["adv"] + data["val"], data["val"]
+    want_ev = 1.0 - np.var(ret - val) / np.var(ret)
+    assert trainer.last_info["explained_variance"] == pytest.approx(want_ev, rel=1e-12)
+
+
+def test_ppo_loop_resets_the_discounted_return_at_a_truncation(tmp_path):
+    """G starts again from 0 after every end of an episode, the time limit's cuts included
+    (episodes cut at 15 steps here): the next episode's first scaled reward is r / σ of a
+    G that is r alone."""
+    config = make_ppo_config(n_steps=256, n_minibatches=4, max_episode_steps=15)
+    trainer = PPOTrainer(config, tmp_path / "run")
+    cuts = 0
+    for _ in range(200):
+        trainer.env_step()
+        i = trainer.rollout.pos - 1
+        if trainer.rollout.ended[i]:
+            cuts += not trainer.rollout.terminated[i]
+            assert trainer.rewards.ret == 0.0
+        else:
+            assert trainer.rewards.ret != 0.0
+    assert cuts >= 3
 
 
 def test_ppo_running_normalisers_match_the_statistics_of_every_sample():

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 import warnings
 
 import numpy as np
@@ -102,6 +103,18 @@ def _set(index, value):
     return edit
 
 
+def test_ppo_resume_is_exact_with_truncations_before_the_rollout_position(midway15, tmp_path):
+    """Resumed at step 900 of a run whose episodes are cut at 15 steps (rollout.boot holds
+    V(s') at five truncations below rollout.pos), the run ends bit for bit as the one never
+    stopped: the boots are restored with the rest of the rollout."""
+    config = make_ppo_config(**{**SMALL, "max_episode_steps": 15})
+    straight = PPOTrainer(config, tmp_path / "straight").run(progress=False)
+    run = shutil.copytree(midway15.out, tmp_path / "resumed")
+    resumed = resume(run).run(progress=False)
+    assert np.array_equal(resumed.agent.flat, straight.agent.flat)
+    assert _rows(run / "progress.csv") == _rows(straight.out / "progress.csv")
+
+
 def _shift(index, by):
     def edit(a):
         a.reshape(-1)[index] += by
@@ -192,6 +205,8 @@ def _not_ended(row):
 
 
 MIDWAY_CASES = [
+    ("rollout.pos", lambda a: np.array(133), "rollout.pos = 133 is out of range: must be 132 "
+                                            "(step 900 mod n_steps=256"),
     ("rollout.logp", _set(5, 1e300), "rollout.logp[5] = 1e+300, but the saved parameters "
                                      "(ppo.params) give"),
     ("rollout.logp", _shift(5, 5.0), "rollout.logp[5] = "),
