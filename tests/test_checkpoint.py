@@ -266,7 +266,8 @@ CRITIC_KEYS = ("critic", "critic_target", "critic_opt.m", "critic_opt.v")
 def _as_format_1(path, dest):
     """A copy of the run at ``path``'s directory with its checkpoint rewritten as format 1
     wrote it: the twin critics' flat arrays in the sequential layout (W0 of both members,
-    then b0 of both, then W1, ...)."""
+    then b0 of both, then W1, ...); its config.json, as those runs wrote it, records no
+    checkpoint_format."""
     arrays, meta = checkpoint.load(path)
     net = load_agent(path)[0].critic.net
     for key in CRITIC_KEYS:
@@ -274,6 +275,9 @@ def _as_format_1(path, dest):
         arrays[key] = np.concatenate([views[name].ravel() for name in net.params])
     new = _copy_run(path.parent, dest)
     checkpoint.save(new, arrays, {**meta, "format": checkpoint.FORMAT_1})
+    record = json.loads((new.parent / "config.json").read_text())
+    del record["checkpoint_format"]
+    (new.parent / "config.json").write_text(json.dumps(record))
     return new, arrays
 
 

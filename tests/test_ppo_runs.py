@@ -606,7 +606,8 @@ def test_ppo_config_too_large_for_memory_is_refused_before_allocating(tmp_path, 
     run = tmp_path / "run"
     run.mkdir()
     (run / "config.json").write_text(json.dumps({"config": big.to_dict()}))
-    checkpoint.save(run / "checkpoint.npz", {}, {"algo": "ppo", "config": big.to_dict()})
+    checkpoint.save(run / "checkpoint.npz", {}, {"algo": "ppo", "config": big.to_dict(),
+                                                 "env": big.env})
     assert cli.main(["train", "--resume", str(run)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "GiB" in err, err

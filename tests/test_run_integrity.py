@@ -87,6 +87,91 @@ def test_another_environments_checkpoint_is_refused_naming_both(run, tmp_path):
     assert ((run / "progress.csv").read_text(), (run / "config.json").read_text()) == before
 
 
+@pytest.fixture(scope="module")
+def ppo_run(tmp_path_factory):
+    """A finished 128-step PPO run on Hopper-v5 (rollouts of 64 steps)."""
+    out = tmp_path_factory.mktemp("ppo") / "run"
+    assert cli.main(["train", "--algo", "ppo", "--out", str(out), "--steps", "128",
+                     "--n-steps", "64", "--n-minibatches", "2", "--n-epochs", "1",
+                     "--eval-every", "128", "--eval-episodes", "1", "--progress",
+                     "none"]) == 0
+    return out
+
+
+def _meta(**changes):
+    """An edit of a checkpoint's metadata: each key set to its value, or removed (None)."""
+    def edit(arrays, meta):
+        for key, value in changes.items():
+            meta.pop(key) if value is None else meta.__setitem__(key, value)
+    return edit
+
+
+def _refused(capsys, argv, *words):
+    assert cli.main([str(a) for a in argv]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    assert all(w in err for w in words), (words, err)
+
+
+FORMAT_1 = checkpoint.FORMAT_1
+
+
+@pytest.mark.parametrize("algo, edit, command, words", [
+    ("teac", _meta(env="Hopper-v5"), "train", "checkpoint.npz: env = 'Hopper-v5' in its "
+     "metadata, but the run's config.json has env 'Pendulum-v1'"),
+    ("teac", _meta(env="Hopper-v5"), "eval", "checkpoint.npz: env = 'Hopper-v5' in its "
+     "metadata, but its config has env 'Pendulum-v1'"),
+    ("teac", _meta(format=FORMAT_1), "train", f"checkpoint.npz: format = '{FORMAT_1}' in its "
+     f"metadata, but '{checkpoint.FORMAT}' is what"),
+    ("teac", _meta(algo="ppo"), "train", "checkpoint.npz is not a TEAC checkpoint: its "
+     "metadata records algo = 'ppo'; the run's config.json is TEAC's"),
+    ("teac", _meta(algo="ppo"), "eval", "checkpoint.npz: its metadata records algo = 'ppo', "
+     "but its config has no algo, so is TEAC's, not PPO's"),
+    ("ppo", _meta(env="Walker2d-v5"), "train", "checkpoint.npz: env = 'Walker2d-v5' in its "
+     "metadata, but the run's config.json has env 'Hopper-v5'"),
+    ("ppo", _meta(env="Walker2d-v5"), "eval", "checkpoint.npz: env = 'Walker2d-v5' in its "
+     "metadata, but its config has env 'Hopper-v5'"),
+    ("ppo", _meta(format=FORMAT_1), "train", f"checkpoint.npz: format = '{FORMAT_1}' in its "
+     f"metadata, but '{checkpoint.FORMAT}' is every PPO checkpoint's"),
+    ("ppo", _meta(algo=None), "train", "checkpoint.npz is not a PPO checkpoint: its metadata "
+     "records no algo (a TEAC checkpoint's has none); the run's config.json is PPO's"),
+    ("ppo", _meta(algo=None), "eval", "checkpoint.npz: its metadata records no algo (a TEAC "
+     "checkpoint's has none), but its config is PPO's (algo = 'ppo'), not TEAC's; a PPO "
+     "checkpoint's metadata records algo = 'ppo' (removed?)"),
+], ids=["teac-env", "teac-env-eval", "teac-format", "teac-algo", "teac-algo-eval", "ppo-env",
+        "ppo-env-eval", "ppo-format", "ppo-no-algo", "ppo-no-algo-eval"])
+def test_metadata_contradicting_the_run_or_its_own_config_is_refused_by_key(
+        tmp_path, pendulum, ppo_run, capsys, algo, edit, command, words):
+    """train --resume holds the metadata to the run's config.json (its algorithm, env and,
+    as config.json records it, its format); eval holds it to its own config."""
+    run = shutil.copytree(pendulum if algo == "teac" else ppo_run, tmp_path / "run")
+    _edit_checkpoint(run, edit)
+    argv = (["train", "--resume", run, "--steps", "400", "--progress", "none"]
+            if command == "train" else ["eval", run / "checkpoint.npz", "--episodes", "1"])
+    _refused(capsys, argv, words)
+
+
+def test_a_checkpoint_or_config_of_the_other_algorithm_is_named_as_such(tmp_path, pendulum,
+                                                                        ppo_run, capsys):
+    """A PPO checkpoint in a TEAC run's directory, a TEAC checkpoint in a PPO run's, and a
+    PPO config.json whose algo was removed name the algorithm (not "unknown variant")."""
+    run = shutil.copytree(pendulum, tmp_path / "teac")
+    shutil.copy(ppo_run / "checkpoint.npz", run / "checkpoint.npz")
+    _refused(capsys, ["train", "--resume", run], "is not a TEAC checkpoint: its metadata "
+             "records algo = 'ppo'; the run's config.json is TEAC's")
+    run = shutil.copytree(ppo_run, tmp_path / "ppo")
+    shutil.copy(pendulum / "checkpoint.npz", run / "checkpoint.npz")
+    _refused(capsys, ["train", "--resume", run], "is not a PPO checkpoint: its metadata "
+             "records no algo")
+    run = shutil.copytree(ppo_run, tmp_path / "no-algo")
+    record = json.loads((run / "config.json").read_text())
+    del record["config"]["algo"]
+    (run / "config.json").write_text(json.dumps(record))
+    _refused(capsys, ["train", "--resume", run], "config.json does not hold a TEAC config: the "
+             "config has variant 'ppo', a PPO one, but no algo, which every PPO config records "
+             "as algo = 'ppo' (removed?)")
+
+
 @pytest.mark.parametrize("field, value", [("seed", 7), ("variant", "sac"), ("tau", 0.1)])
 def test_checkpoint_of_another_config_is_refused(run, field, value):
     def edit(arrays, meta):

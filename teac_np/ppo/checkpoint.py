@@ -145,16 +145,3 @@ def run_config(run_dir, total_steps=None):
         raise rundir.RunDirError(f"{path} holds an invalid PPO config: {exc}") from exc
 
 
-def check_meta(meta, config, path):
-    """Refuse a checkpoint of another run: algorithm, config (but total_steps) and env."""
-    if meta.get("algo") != "ppo":
-        raise CheckpointError(f"{path} is not a PPO checkpoint (algo = {meta.get('algo')!r})")
-    try:
-        recorded = ppo_from_dict(meta["config"]).to_dict()
-    except (KeyError, TypeError, ValueError) as exc:
-        raise CheckpointError(f"{path} has an invalid PPO config: {exc}") from exc
-    for key, mine in config.to_dict().items():
-        if key not in rundir.MAY_CHANGE_ON_RESUME and recorded[key] != mine:
-            raise CheckpointError(f"{path} was written with {key}={recorded[key]!r}, but the "
-                                  f"run's config.json has {key}={mine!r}; it belongs to "
-                                  "another run")

@@ -19,11 +19,13 @@ MAX_DIM = 100_000
 def load_agent(path, env=None):
     """The PPO agent of a checkpoint, with its config; every member checked first."""
     meta = checkpoint.read_meta(path)
+    checkpoint.check_algo(meta, "ppo", path)
     try:
         config = ppo_from_dict(meta["config"])
     except (KeyError, TypeError, ValueError) as exc:
         raise checkpoint.CheckpointError(f"{path} has an invalid PPO config: {exc}") from exc
     trusted_env_id(config.env, env, str(path))
+    checkpoint.check_recorded_env(meta, config, path)
     dims = meta.get("obs_dim"), meta.get("act_dim")
     if not all(type(d) is int and 0 < d <= MAX_DIM for d in dims):
         raise checkpoint.CheckpointError(f"{path} has invalid metadata: obs_dim, act_dim = "

@@ -211,7 +211,7 @@ def resume(run_dir, total_steps=None, env=None):
         meta = C.read_meta(path)
         config = checkpoint.run_config(run_dir, total_steps)
         trusted_env_id(config.env, env, f"{run_dir / 'config.json'}")
-        checkpoint.check_meta(meta, config, path)
+        rundir.check_meta(meta, config, path)
         trainer = PPOTrainer(config, run_dir)
         rundir.check_dims(meta, path, config.env, trainer.agent.obs_dim, trainer.agent.act_dim)
         arrays, _ = C.load(path, checkpoint.expected_state(trainer))

@@ -54,6 +54,7 @@ from teac_np.training.checkpoint_checks import Upto as Upto
 from teac_np.training.checkpoint_checks import check_against as check_against
 from teac_np.training.checkpoint_checks import check_range as check_range
 from teac_np.training.config import from_dict
+from teac_np.training.ppo_config import algo_mismatch, algo_name
 
 FORMAT = "teac-np-checkpoint-2"
 # Format 1 differs only in the order of the twin critics' flat parameters (both members' W_i,
@@ -64,9 +65,39 @@ MAX_META_CHARS = 1_000_000  # the metadata JSON (config, diagnostics)
 MAX_TEXT_CHARS = 100_000  # any other text member (a generator state's JSON)
 
 
+def check_algo(meta, algo, path="checkpoint", context=""):
+    """Refuse a checkpoint whose metadata is of another algorithm than ``algo`` ("teac",
+    "ppo"), in one line saying which: the metadata's ``algo`` (PPO's records "ppo",
+    TEAC's none), then its config's (``ppo_config.algo_mismatch``). ``context`` ends the
+    message ("the run's config.json is TEAC's")."""
+    recorded = meta.get("algo", "teac")
+    records = (f"records algo = {meta['algo']!r}" if "algo" in meta else
+               "records no algo (a TEAC checkpoint's has none)")
+    tail = f"; {context}" if context else ""
+    if recorded != algo:
+        raise CheckpointError(f"{path} is not a {algo_name(algo)} checkpoint: its metadata "
+                              f"{records}{tail}")
+    why = algo_mismatch(meta.get("config"), algo)
+    if why:
+        missing = "; a PPO checkpoint's metadata records algo = 'ppo' (removed?)" if (
+            algo == "teac" and meta["config"].get("algo") == "ppo") else ""
+        raise CheckpointError(f"{path}: its metadata {records}, but its config {why}"
+                              f"{missing}{tail}")
+
+
+def check_recorded_env(meta, config, path="checkpoint"):
+    """Refuse metadata whose ``env`` contradicts its own config's (a file without one, of
+    an older teac-np, is not refused for that)."""
+    if "env" in meta and meta["env"] != config.env:
+        raise CheckpointError(f"{path}: env = {meta['env']!r} in its metadata, but its config "
+                              f"has env {config.env!r}")
+
+
 def config_from_meta(meta, path="checkpoint", **overrides):
     """The :class:`~teac_np.training.config.TEACConfig` a checkpoint's metadata holds, with
-    ``overrides`` applied; a :class:`CheckpointError` if it is missing or invalid."""
+    ``overrides`` applied; a :class:`CheckpointError` if it is missing, of another
+    algorithm (:func:`check_algo`) or invalid."""
+    check_algo(meta, "teac", path)
     try:
         return from_dict({**dict(meta["config"]), **overrides})
     except (KeyError, TypeError, ValueError) as exc:

@@ -42,6 +42,7 @@ def load_agent(path, env=None):
     meta = checkpoint.read_meta(path)
     config = checkpoint.config_from_meta(meta, path)
     trusted_env_id(config.env, env, str(path))
+    checkpoint.check_recorded_env(meta, config, path)
     obs_dim, act_dim = _dims(meta, path)
     check_memory(config, obs_dim, act_dim, buffer=False)
     agent = TEACAgent(obs_dim, act_dim, config, np.random.default_rng(0))

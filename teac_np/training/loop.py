@@ -303,7 +303,7 @@ def resume(run_dir, total_steps=None, env=None):
         meta = checkpoint.read_meta(path)
         config = rundir.run_config(run_dir, total_steps)
         trusted_env_id(config.env, env, f"{run_dir / 'config.json'}")
-        rundir.check_meta(meta, config, path)
+        rundir.check_meta(meta, config, path, run_dir=run_dir)
         trainer = Trainer(config, run_dir)
         rundir.check_meta(meta, config, path, trainer.agent.obs_dim, trainer.agent.act_dim)
         arrays, _ = checkpoint.load(path, trainer.expected_state())

@@ -195,6 +195,29 @@ def algo_of(d):
     return "ppo" if isinstance(d, dict) and d.get("algo") == "ppo" else "teac"
 
 
+def algo_mismatch(d, algo):
+    """Why the saved config ``d`` (a config.json's or a checkpoint's) is not one of ``algo``
+    ("teac" or "ppo"), as the words after "the config", or None when it is: its ``algo``
+    names another algorithm (TEAC's configs have none), or it has none while its variant
+    is one only PPO has (a PPO config whose ``algo`` was removed)."""
+    if not isinstance(d, dict):
+        return None
+    found = d.get("algo", "teac")
+    if found == algo:
+        if algo == "teac" and d.get("variant") in PPO_VARIANTS:
+            return (f"has variant {d['variant']!r}, a PPO one, but no algo, which every PPO "
+                    "config records as algo = 'ppo' (removed?)")
+        return None
+    if "algo" not in d:
+        return f"has no algo, so is TEAC's, not {algo_name(algo)}'s"
+    return f"is {algo_name(found)}'s (algo = {found!r}), not {algo_name(algo)}'s"
+
+
+def algo_name(algo):
+    """How messages name an algorithm: TEAC, PPO, or the peer's id as written."""
+    return {"teac": "TEAC", "ppo": "PPO"}.get(algo, repr(algo))
+
+
 def config_class(algo):
     """The config dataclass of an algorithm: PPOConfig for "ppo", TEACConfig for "teac",
     PeerConfig for a peer's ("sb3-sac", "sb3-ppo": a run of the peer runner)."""

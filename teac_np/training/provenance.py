@@ -13,6 +13,7 @@ import subprocess
 from pathlib import Path
 
 from teac_np import __version__
+from teac_np.training.checkpoint import FORMAT
 from teac_np.training.checkpoint_checks import parse_json
 
 PACKAGE_DIR = Path(__file__).resolve().parents[1]
@@ -95,6 +96,15 @@ def recorded_environments(run_dir):
     return _recorded(run_dir, "environments", dict)
 
 
+def recorded_checkpoint_format(run_dir):
+    """The checkpoint format a run's ``config.json`` records (``checkpoint_format``), or
+    None when it records none (written before the format was recorded) or is unreadable."""
+    try:
+        return parse_json((Path(run_dir) / "config.json").read_bytes()).get("checkpoint_format")
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
 def _recorded(run_dir, key, kind):
     """The entries of type ``kind`` of the list ``key`` in a run's ``config.json``."""
     try:
@@ -117,5 +127,6 @@ def write_run_config(out, config, resumed):
     if here not in environments:
         environments.append(here)
     data = {"config": config.to_dict(), "teac_np_version": __version__,
-            "code_commits": commits, "environments": environments}
+            "checkpoint_format": FORMAT, "code_commits": commits,
+            "environments": environments}
     (Path(out) / "config.json").write_text(json.dumps(data, indent=2) + "\n")

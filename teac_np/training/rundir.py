@@ -19,9 +19,11 @@ import os
 from pathlib import Path
 
 from teac_np.training import state_ranges
-from teac_np.training.checkpoint import CheckpointError
+from teac_np.training.checkpoint import FORMAT, CheckpointError, check_algo
 from teac_np.training.checkpoint_checks import UnreadableText, parse_json
 from teac_np.training.config import from_dict
+from teac_np.training.ppo_config import algo_mismatch, algo_name, any_from_dict
+from teac_np.training.provenance import recorded_checkpoint_format
 
 LOCK_NAME = "run.lock"
 MAY_CHANGE_ON_RESUME = ("total_steps",)
@@ -116,16 +118,26 @@ def recorded_config(run_dir, total_steps=None):
 def run_config(run_dir, total_steps=None):
     """The run's validated config from ``config.json`` (with a new step budget, if given)."""
     path, values = recorded_config(run_dir, total_steps)
+    why = algo_mismatch(values, "teac")
+    if why:
+        raise RunDirError(f"{path} does not hold a TEAC config: the config {why}")
     try:
         return from_dict(values)
     except (TypeError, ValueError) as exc:
         raise RunDirError(f"{path} holds an invalid config: {exc}") from exc
 
 
-def check_meta(meta, config, path, obs_dim=None, act_dim=None):
-    """Refuse a checkpoint whose recorded config, env or dimensions differ from the run's."""
+def check_meta(meta, config, path, obs_dim=None, act_dim=None, run_dir=None):
+    """Refuse a checkpoint whose metadata contradicts the run's config.json (``config``, a
+    TEAC or PPO config): its algorithm, its config in all but ``total_steps``, its env, its
+    dimensions (those given) and its format. ``run_dir`` given, the format must be the one
+    that run's config.json records (:func:`provenance.recorded_checkpoint_format`; one
+    written before the record began allows either format TEAC has written); a PPO
+    checkpoint is always of the current format."""
+    algo = getattr(config, "algo", "teac")
+    check_algo(meta, algo, path, f"the run's config.json is {algo_name(algo)}'s")
     try:
-        recorded = from_dict(meta["config"]).to_dict()
+        recorded = any_from_dict(meta["config"]).to_dict()
     except (KeyError, TypeError, ValueError) as exc:
         raise CheckpointError(f"{path} has an invalid config: {exc}") from exc
     mine = config.to_dict()
@@ -135,9 +147,15 @@ def check_meta(meta, config, path, obs_dim=None, act_dim=None):
                                   f"run's config.json has {key}={mine[key]!r}; it belongs to "
                                   "another run")
     if meta.get("env") != config.env:
-        raise CheckpointError(f"{path} records env {meta.get('env')!r}, config.json has "
-                              f"{config.env!r}")
+        raise CheckpointError(f"{path}: env = {meta.get('env')!r} in its metadata, but the "
+                              f"run's config.json has env {config.env!r}")
     check_dims(meta, path, config.env, obs_dim, act_dim)
+    want = FORMAT if algo == "ppo" else recorded_checkpoint_format(run_dir) if run_dir else None
+    if want is not None and meta.get("format") != want:
+        source = ("every PPO checkpoint's" if algo == "ppo" else
+                  f"what {Path(run_dir) / 'config.json'} records as checkpoint_format")
+        raise CheckpointError(f"{path}: format = {meta.get('format')!r} in its metadata, but "
+                              f"{want!r} is {source}: the file is another run's, or edited")
 
 
 def check_dims(meta, path, env, obs_dim=None, act_dim=None):
