@@ -19,7 +19,7 @@ from helpers_train import (
     tiny_config,
 )
 
-from teac_np import __version__
+from teac_np import __version__, cli
 from teac_np.training import checkpoint, provenance
 from teac_np.training import loop as train
 from teac_np.training.config import make_config
@@ -267,6 +267,15 @@ def test_pendulum_trains_and_resume_restarts_the_episode(tmp_path):
 def test_unusable_environment_is_refused_before_any_file(tmp_path, env_id, message):
     with pytest.raises(EnvError, match=message):
         train.train(tiny_config(env=env_id), tmp_path / "run", progress=False)
+    assert not (tmp_path / "run").exists()
+
+
+def test_an_unusable_environment_for_ppo_names_ppo(tmp_path, capsys):
+    assert cli.main(["train", "--algo", "ppo", "--env", "CartPole-v1", "--out",
+                     str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Discrete action space; PPO needs a continuous (Box) " \
+        "action space" in err, err
     assert not (tmp_path / "run").exists()
 
 

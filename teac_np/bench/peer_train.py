@@ -205,7 +205,7 @@ def train_peer(args, settings):
     if (out / "progress.csv").exists() or (out / "config.json").exists():
         raise PeerError(f"--out {out} already holds a run (a peer run cannot resume; remove "
                         "it to make the run again)")
-    env, eval_env = make_env(args.env), make_env(args.env)
+    env, eval_env = (make_env(args.env, algo=f"SB3's {args.algo.upper()}") for _ in range(2))
     check_peer_memory(args.algo, settings, env.observation_space.shape[0],
                       env.action_space.shape[0])
     eval_env.reset(seed=eval_seed(args.seed))

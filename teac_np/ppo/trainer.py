@@ -46,8 +46,8 @@ class PPOTrainer:
 
     def __init__(self, config, out_dir):
         self.config, self.out = config, Path(out_dir)
-        self.env = make_env(config.env, config.max_episode_steps)
-        self.eval_env = make_env(config.env, config.max_episode_steps)
+        self.env = make_env(config.env, config.max_episode_steps, algo="PPO")
+        self.eval_env = make_env(config.env, config.max_episode_steps, algo="PPO")
         obs_dim, act_dim = self.env.observation_space.shape[0], self.env.action_space.shape[0]
         check_ppo_memory(config, obs_dim, act_dim)
         self.scale = ActionScaler(self.env.action_space)

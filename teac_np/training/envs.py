@@ -15,7 +15,7 @@ from teac_np.training.checkpoint_checks import UnreadableText, parse_json
 
 
 class EnvError(ValueError):
-    """An environment id that cannot be used for TEAC (unknown, or not a Box action space)."""
+    """An environment id that cannot be used (unknown, or not a Box action space)."""
 
 
 def trusted_env_id(recorded, typed=None, source="the checkpoint"):
@@ -43,8 +43,9 @@ def trusted_env_id(recorded, typed=None, source="the checkpoint"):
     return recorded
 
 
-def make_env(env_id, max_episode_steps=None, render_mode=None):
-    """``gymnasium.make`` with clear errors; ids of the form ``module:EnvName-v0`` work too."""
+def make_env(env_id, max_episode_steps=None, render_mode=None, algo="TEAC"):
+    """``gymnasium.make`` with clear errors, naming ``algo`` (the algorithm the environment
+    is for) when its spaces do not fit; ids of the form ``module:EnvName-v0`` work too."""
     kwargs = {} if render_mode is None else {"render_mode": render_mode}
     try:
         env = gym.make(env_id, max_episode_steps=max_episode_steps, **kwargs)
@@ -54,16 +55,17 @@ def make_env(env_id, max_episode_steps=None, render_mode=None):
         space = env.action_space
         env.close()
         raise EnvError(f"environment {env_id!r} has a {type(space).__name__} action space; "
-                       "TEAC needs a continuous (Box) action space")
+                       f"{algo} needs a continuous (Box) action space")
     obs_space = env.observation_space
     if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) != 1:
         env.close()
-        raise EnvError(f"environment {env_id!r} must have a flat Box observation space")
+        raise EnvError(f"environment {env_id!r} must have a flat Box observation space for "
+                       f"{algo}")
     low, high = env.action_space.low, env.action_space.high
     if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high))):
         env.close()
-        raise EnvError(f"environment {env_id!r} has an unbounded action space; a tanh policy "
-                       "needs finite bounds")
+        raise EnvError(f"environment {env_id!r} has an unbounded action space; {algo}'s "
+                       "actions are scaled from [-1, 1] onto its bounds, which must be finite")
     return env
 
 

@@ -12,6 +12,7 @@ from teac_np.core.agent import TEACAgent
 from teac_np.training import checkpoint, state_ranges
 from teac_np.training.config import SEED_MAX, check_memory
 from teac_np.training.envs import ActionScaler, EnvError, make_env, trusted_env_id
+from teac_np.training.ppo_config import algo_name
 
 # Checkpoint members an evaluation does not need: allowed in the file, never read.
 NOT_THE_AGENT = ("buffer.", "loop.", "rng.", "env.")
@@ -107,11 +108,11 @@ def _finite_action(agent, obs, where):
     return action
 
 
-def _render_env(env_id, max_steps):
+def _render_env(env_id, max_steps, algo="TEAC"):
     """An rgb_array environment; a VideoError when MuJoCo cannot render offscreen."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     try:
-        env = make_env(env_id, max_steps, render_mode="rgb_array")
+        env = make_env(env_id, max_steps, render_mode="rgb_array", algo=algo)
         env.reset(seed=0)
         frame = env.render()
         if frame is None:
@@ -141,7 +142,8 @@ def evaluate_loaded(path, agent, config, episodes, seed, video):
     """The episodes of an agent loaded from ``path`` (any algorithm's: it needs ``act``,
     ``obs_dim`` and ``act_dim``) on a new environment of its config, recording ``video``:
     ``(mean, std, returns, note)``. A policy that cannot act raises its own error."""
-    env = (_render_env if video else make_env)(config.env, config.max_episode_steps)
+    algo = algo_name(getattr(config, "algo", "teac"))
+    env = (_render_env if video else make_env)(config.env, config.max_episode_steps, algo=algo)
     env_dims = (env.observation_space.shape[0], env.action_space.shape[0])
     if env_dims != (agent.obs_dim, agent.act_dim):
         env.close()
