@@ -223,12 +223,13 @@ def main(argv=None):
     parser.add_argument("seed", type=seed_int, metavar="SEED")
     parser.add_argument("steps", type=count_int, metavar="STEPS")
     args, flags = parser.parse_known_args(argv)  # flags: teac-np train's (--target-kl exact)
-    train = build_parser()
-    train.prog = PROG  # a flag train does not know is this script's error
+    teac_np = build_parser()
+    train = next(a for a in teac_np._actions if a.dest == "command").choices["train"]
+    teac_np.prog = train.prog = PROG  # an unknown or bad train flag is this script's error
     try:
-        config = _config_from_args(train.parse_args(["train", "--out", "unused", "--seed",
-                                                     str(args.seed), "--steps", str(args.steps),
-                                                     *flags]))
+        config = _config_from_args(teac_np.parse_args(["train", "--out", "unused", "--seed",
+                                                       str(args.seed), "--steps",
+                                                       str(args.steps), *flags]))
     except ValueError as exc:  # a config field train's flags took but a config refuses
         parser.error(str(exc))
     out = Path(args.out)  # refused before a replay of minutes, not after it

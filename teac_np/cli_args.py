@@ -38,17 +38,35 @@ class OneLineParser(argparse.ArgumentParser):
 
     def parse_args(self, args=None, namespace=None):
         """argparse's, after a first parse with no argument required (of this parser or of
-        any subcommand's): if that one finds an unknown argument, its error names it."""
+        any subcommand's): if that one finds an unknown argument, its error names it, in
+        the name of the subcommand it follows (``teac-np train: error: unrecognized
+        arguments: --bogus``; argparse reports it as the top-level program's)."""
         args = sys.argv[1:] if args is None else list(args)
         required = list(_required_actions(self))
         for action in required:
             action.required = False
         try:
-            super().parse_args(args, copy.copy(namespace))
+            parsed, extras = super().parse_known_args(args, copy.copy(namespace))
         finally:
             for action in required:
                 action.required = True
+        if extras:
+            _owner(self, parsed, args, extras[0]).error(
+                f"unrecognized arguments: {' '.join(extras)}")
         return super().parse_args(args, namespace)
+
+
+def _owner(parser, parsed, args, extra, start=0):
+    """The innermost (sub)parser whose subcommand's name comes before ``extra`` in
+    ``args`` (from ``start``): the one an unknown argument was given to."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            name = getattr(parsed, action.dest, None)
+            if name in action.choices and name in args[start:]:
+                at = args.index(name, start)
+                if extra in args[at + 1:]:
+                    return _owner(action.choices[name], parsed, args, extra, at + 1)
+    return parser
 
 
 def _required_actions(parser):
