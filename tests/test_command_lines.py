@@ -136,6 +136,18 @@ def test_an_unknown_flag_is_named_even_when_an_argument_is_missing(capsys, argv,
     assert err.startswith(message), err
 
 
+@pytest.mark.parametrize("argv", [["--ppo-only", "--no-ppo"], ["--no-ppo", "--ppo-only"]])
+def test_bench_ppo_only_and_no_ppo_are_mutually_exclusive(capsys, argv):
+    """Parsed only (were they accepted, the command would time PPO for minutes)."""
+    parser = cli.build_parser(["bench"])
+    with pytest.raises(SystemExit) as exit_info:
+        parser.parse_args(["bench", *argv])
+    err = capsys.readouterr().err
+    assert_one_line_error(exit_info.value.code, err)
+    assert err.startswith("teac-np bench: error: argument ") and "not allowed with argument" \
+        in err and "--ppo-only" in err and "--no-ppo" in err, err
+
+
 def test_every_command_and_script_has_a_bad_command_line_above():
     """A subcommand of teac-np or a script added later must join BAD_COMMAND_LINES."""
 

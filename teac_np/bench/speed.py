@@ -284,10 +284,11 @@ def add_arguments(parser):
     parser.add_argument("--peers", action=argparse.BooleanOptionalAction, default=True,
                         help="also time SB3 SAC and SBX SAC in subprocesses")
     parser.add_argument("--seed", type=seed_int, default=0, help="seed (0 .. 2^32 - 1)")
-    parser.add_argument("--ppo", action=argparse.BooleanOptionalAction, default=True,
-                        help="also time our PPO against SB3's PPO (Hopper-v5, 2,048-step "
-                        "rollouts and their updates)")
-    parser.add_argument("--ppo-only", action="store_true", help="time only the PPO line")
+    ppo = parser.add_mutually_exclusive_group()  # --ppo-only --no-ppo would time PPO
+    ppo.add_argument("--ppo", action=argparse.BooleanOptionalAction, default=True,
+                     help="also time our PPO against SB3's PPO (Hopper-v5, 2,048-step "
+                     "rollouts and their updates)")
+    ppo.add_argument("--ppo-only", action="store_true", help="time only the PPO line")
     parser.add_argument("--ppo-rollouts", type=bench_ppo.rollouts_int, default=2,
                         help="timed PPO rollouts of 2,048 steps per side (default 2; at most "
                         "10^12 steps in all, as a run's total_steps)")
