@@ -242,7 +242,7 @@ TOO_DEEP = "nested more than 32 levels deep"
 TOO_LONG = "holds an integer of more than 4300 digits"
 
 
-def _refused(capsys, argv, *words):
+def assert_refused(capsys, argv, *words):
     """``teac-np ARGV`` in this process: exit 2, one line naming every word, no traceback."""
     code = cli.main([str(a) for a in argv])
     err = capsys.readouterr().err
@@ -268,7 +268,7 @@ def test_checkpoint_metadata_nested_too_deeply_is_one_line(tmp_path, pendulum, c
     run = shutil.copytree(pendulum, tmp_path / "run")
     path = _with_member(run, "__meta__", DEEP_JSON)
     argv = ["train", "--resume", run] if command == "resume" else ["eval", path]
-    _refused(capsys, argv, path, "unreadable metadata (__meta__)", TOO_DEEP)
+    assert_refused(capsys, argv, path, "unreadable metadata (__meta__)", TOO_DEEP)
 
 
 @pytest.mark.parametrize("key", ["rng.batch_rng", "rng.agent"])
@@ -276,8 +276,8 @@ def test_generator_state_nested_too_deeply_is_one_line_naming_the_key(tmp_path, 
                                                                       capsys, key):
     run = shutil.copytree(pendulum, tmp_path / "run")
     path = _with_member(run, key, DEEP_JSON)
-    _refused(capsys, ["train", "--resume", run], path, f"{key} is not a generator state",
-             TOO_DEEP)
+    assert_refused(capsys, ["train", "--resume", run], path, f"{key} is not a generator state",
+                   TOO_DEEP)
 
 
 def test_restoring_a_generator_from_text_nested_too_deeply_is_a_value_error():
@@ -299,7 +299,7 @@ def test_config_json_that_cannot_be_parsed_is_one_line_naming_it(tmp_path, pendu
     (run / "config.json").write_text(text)
     argv = {"resume": ["train", "--resume", run], "summarize": ["summarize", run],
             "plot": ["plot", run, "--out", tmp_path / "fig.png"]}[command]
-    _refused(capsys, argv, run / "config.json", "not readable JSON", words)
+    assert_refused(capsys, argv, run / "config.json", "not readable JSON", words)
 
 
 def test_ppo_config_json_nested_too_deeply_is_a_run_dir_error(tmp_path):
@@ -328,13 +328,13 @@ def test_a_run_records_read_for_provenance_or_a_sweep_state_survive_deep_text(tm
 def test_sweep_spec_and_record_that_cannot_be_parsed_are_one_line(tmp_path, capsys):
     spec = tmp_path / "spec.toml"
     spec.write_text("x = " + "[" * 50_000)
-    _refused(capsys, ["sweep", spec, "--out", tmp_path / "s"], spec, "not valid TOML",
-             TOO_DEEP)
+    assert_refused(capsys, ["sweep", spec, "--out", tmp_path / "s"], spec, "not valid TOML",
+                   TOO_DEEP)
     spec.write_text(f"[base]\nseed = {LONG_INT}\n")
-    _refused(capsys, ["sweep", spec, "--out", tmp_path / "s"], spec, "not valid TOML",
-             TOO_LONG)
+    assert_refused(capsys, ["sweep", spec, "--out", tmp_path / "s"], spec, "not valid TOML",
+                   TOO_LONG)
     spec.write_text('[base]\nenv = "Pendulum-v1"\ntotal_steps = 100\n')
     (tmp_path / "s").mkdir()
     (tmp_path / "s" / "sweep.json").write_text(DEEP_JSON)
-    _refused(capsys, ["sweep", spec, "--out", tmp_path / "s"], tmp_path / "s" / "sweep.json",
-             "not a sweep record", TOO_DEEP)
+    assert_refused(capsys, ["sweep", spec, "--out", tmp_path / "s"],
+                   tmp_path / "s" / "sweep.json", "not a sweep record", TOO_DEEP)

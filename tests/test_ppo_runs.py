@@ -10,7 +10,7 @@ import warnings
 
 import numpy as np
 import pytest
-from test_hostile_files import assert_one_line_error, run_cli
+from test_hostile_files import assert_one_line_error, assert_refused, run_cli
 
 from teac_np import cli
 from teac_np.ppo.normalize import count_after
@@ -183,11 +183,8 @@ def test_ppo_hostile_checkpoint_is_refused_in_one_line(straight, tmp_path, capsy
 
 
 def _assert_resume_refused(run, capsys, *words):
-    code = cli.main(["train", "--resume", str(run), "--steps", "2000", "--progress", "none"])
-    err = capsys.readouterr().err
-    assert code == 2
-    assert err.count("\n") == 1 and "Traceback" not in err, err
-    assert all(w in err for w in words), (words, err)
+    assert_refused(capsys, ["train", "--resume", run, "--steps", "2000", "--progress", "none"],
+                   *words)
 
 
 @pytest.fixture(scope="module")

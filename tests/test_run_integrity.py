@@ -16,7 +16,7 @@ import time
 import numpy as np
 import pytest
 from helpers_train import progress_rows
-from test_hostile_files import TINY_PENDULUM, assert_one_line_error, run_cli
+from test_hostile_files import TINY_PENDULUM, assert_one_line_error, assert_refused, run_cli
 
 from teac_np import cli
 from teac_np.training import checkpoint, rundir
@@ -106,13 +106,6 @@ def _meta(**changes):
     return edit
 
 
-def _refused(capsys, argv, *words):
-    assert cli.main([str(a) for a in argv]) == 2
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "Traceback" not in err, err
-    assert all(w in err for w in words), (words, err)
-
-
 FORMAT_1 = checkpoint.FORMAT_1
 
 
@@ -148,7 +141,7 @@ def test_metadata_contradicting_the_run_or_its_own_config_is_refused_by_key(
     _edit_checkpoint(run, edit)
     argv = (["train", "--resume", run, "--steps", "400", "--progress", "none"]
             if command == "train" else ["eval", run / "checkpoint.npz", "--episodes", "1"])
-    _refused(capsys, argv, words)
+    assert_refused(capsys, argv, words)
 
 
 def test_a_checkpoint_or_config_of_the_other_algorithm_is_named_as_such(tmp_path, pendulum,
@@ -157,19 +150,19 @@ def test_a_checkpoint_or_config_of_the_other_algorithm_is_named_as_such(tmp_path
     PPO config.json whose algo was removed name the algorithm (not "unknown variant")."""
     run = shutil.copytree(pendulum, tmp_path / "teac")
     shutil.copy(ppo_run / "checkpoint.npz", run / "checkpoint.npz")
-    _refused(capsys, ["train", "--resume", run], "is not a TEAC checkpoint: its metadata "
-             "records algo = 'ppo'; the run's config.json is TEAC's")
+    assert_refused(capsys, ["train", "--resume", run], "is not a TEAC checkpoint: its metadata "
+                   "records algo = 'ppo'; the run's config.json is TEAC's")
     run = shutil.copytree(ppo_run, tmp_path / "ppo")
     shutil.copy(pendulum / "checkpoint.npz", run / "checkpoint.npz")
-    _refused(capsys, ["train", "--resume", run], "is not a PPO checkpoint: its metadata "
-             "records no algo")
+    assert_refused(capsys, ["train", "--resume", run], "is not a PPO checkpoint: its metadata "
+                   "records no algo")
     run = shutil.copytree(ppo_run, tmp_path / "no-algo")
     record = json.loads((run / "config.json").read_text())
     del record["config"]["algo"]
     (run / "config.json").write_text(json.dumps(record))
-    _refused(capsys, ["train", "--resume", run], "config.json does not hold a TEAC config: the "
-             "config has variant 'ppo', a PPO one, but no algo, which every PPO config records "
-             "as algo = 'ppo' (removed?)")
+    assert_refused(capsys, ["train", "--resume", run], "config.json does not hold a TEAC "
+                   "config: the config has variant 'ppo', a PPO one, but no algo, which every "
+                   "PPO config records as algo = 'ppo' (removed?)")
 
 
 @pytest.mark.parametrize("field, value", [("seed", 7), ("variant", "sac"), ("tau", 0.1)])
