@@ -23,23 +23,23 @@ BAD_COMMAND_LINES = [
     ("teac-np", TEAC_NP, ["--bogus", "gradcheck"]),
     ("teac-np", TEAC_NP, ["--bogus"]),
     ("teac-np", TEAC_NP, []),
-    ("teac-np", TEAC_NP, ["train", "--out", "r", "--bogus"]),
-    ("teac-np", TEAC_NP, ["train", "--algo", "ppo", "--out", "r", "--bogus"]),
+    ("teac-np train", TEAC_NP, ["train", "--out", "r", "--bogus"]),
+    ("teac-np train", TEAC_NP, ["train", "--algo", "ppo", "--out", "r", "--bogus"]),
     ("teac-np train", TEAC_NP, ["train", "--tau", "x"]),
-    ("teac-np", TEAC_NP, ["eval", "ck.npz", "--bogus"]),
+    ("teac-np eval", TEAC_NP, ["eval", "ck.npz", "--bogus"]),
     ("teac-np eval", TEAC_NP, ["eval"]),
-    ("teac-np", TEAC_NP, ["eval", "--bogus"]),
-    ("teac-np", TEAC_NP, ["plot", "r", "--out", "f.png", "--bogus"]),
+    ("teac-np eval", TEAC_NP, ["eval", "--bogus"]),
+    ("teac-np plot", TEAC_NP, ["plot", "r", "--out", "f.png", "--bogus"]),
     ("teac-np plot", TEAC_NP, ["plot", "r"]),
-    ("teac-np", TEAC_NP, ["bench", "--bogus"]),
-    ("teac-np", TEAC_NP, ["sweep", "s.toml", "--out", "d", "--bogus"]),
+    ("teac-np bench", TEAC_NP, ["bench", "--bogus"]),
+    ("teac-np sweep", TEAC_NP, ["sweep", "s.toml", "--out", "d", "--bogus"]),
     ("teac-np sweep", TEAC_NP, ["sweep"]),
-    ("teac-np", TEAC_NP, ["summarize", "r", "--bogus"]),
+    ("teac-np summarize", TEAC_NP, ["summarize", "r", "--bogus"]),
     ("teac-np summarize", TEAC_NP, ["summarize"]),
     ("teac-np summarize", TEAC_NP, ["summarize", "r", "--window", "1"]),
-    ("teac-np", TEAC_NP, ["binds", "r", "--bogus"]),
+    ("teac-np binds", TEAC_NP, ["binds", "r", "--bogus"]),
     ("teac-np binds", TEAC_NP, ["binds"]),
-    ("teac-np", TEAC_NP, ["gradcheck", "--bogus"]),
+    ("teac-np gradcheck", TEAC_NP, ["gradcheck", "--bogus"]),
     ("teac-np bench", "teac_np.bench.speed", ["--bogus"]),
     ("teac-np bench", "teac_np.bench.speed", ["--concurrent", "2"]),
     ("python -m teac_np.bench.peer_train", "teac_np.bench.peer_train",
@@ -116,8 +116,11 @@ def test_help_is_still_argparse_usage_and_exit_0(capsys, argv):
 
 @pytest.mark.parametrize("argv, message", [
     (["--bogus"], "teac-np: error: unrecognized arguments: --bogus"),
-    (["eval", "--bogus"], "teac-np: error: unrecognized arguments: --bogus"),
-    (["train", "--bogus"], "teac-np: error: unrecognized arguments: --bogus"),
+    (["eval", "--bogus"], "teac-np eval: error: unrecognized arguments: --bogus"),
+    (["train", "--bogus"], "teac-np train: error: unrecognized arguments: --bogus"),
+    (["train", "--out", "x", "--bogus", "1"], "teac-np train: error: unrecognized arguments: "
+                                              "--bogus 1"),
+    (["--bogus", "train"], "teac-np: error: unrecognized arguments: --bogus"),
     ([], "teac-np: error: the following arguments are required: command"),
     (["bogus"], "teac-np: error: argument command: invalid choice: 'bogus' (choose from "),
     (["eval"], "teac-np eval: error: the following arguments are required: checkpoint"),
@@ -131,6 +134,18 @@ def test_an_unknown_flag_is_named_even_when_an_argument_is_missing(capsys, argv,
     err = capsys.readouterr().err
     assert_one_line_error(exit_info.value.code, err)
     assert err.startswith(message), err
+
+
+@pytest.mark.parametrize("argv", [["--ppo-only", "--no-ppo"], ["--no-ppo", "--ppo-only"]])
+def test_bench_ppo_only_and_no_ppo_are_mutually_exclusive(capsys, argv):
+    """Parsed only (were they accepted, the command would time PPO for minutes)."""
+    parser = cli.build_parser(["bench"])
+    with pytest.raises(SystemExit) as exit_info:
+        parser.parse_args(["bench", *argv])
+    err = capsys.readouterr().err
+    assert_one_line_error(exit_info.value.code, err)
+    assert err.startswith("teac-np bench: error: argument ") and "not allowed with argument" \
+        in err and "--ppo-only" in err and "--no-ppo" in err, err
 
 
 def test_every_command_and_script_has_a_bad_command_line_above():

@@ -11,9 +11,7 @@ rules, so a run never writes a file its resume would refuse. The metadata says
 
 from __future__ import annotations
 
-import json
 from collections import deque
-from pathlib import Path
 
 import numpy as np
 
@@ -24,6 +22,7 @@ from teac_np.training import checkpoint, rundir
 from teac_np.training.checkpoint import CheckpointError, Rows, Upto
 from teac_np.training.envs import (
     env_state,
+    reset_observation,
     restore_env_state,
     rng_state_json,
     set_rng_state_json,
@@ -31,6 +30,7 @@ from teac_np.training.envs import (
 from teac_np.training.loop import TrainingError
 from teac_np.training.ppo_config import ppo_from_dict
 from teac_np.training.provenance import write_run_config
+from teac_np.training.state_ranges import check_reset_observation
 
 FLOATS = ("ep_return", "elapsed", "last_eval")
 NAN_BEFORE_FIRST_EVAL = {"loop.floats": [FLOATS.index("last_eval")]}
@@ -114,6 +114,10 @@ def load(trainer, arrays, path="checkpoint"):
     if "env.sim_state" not in arrays:
         raise CheckpointError(f"{path}: exact resume of PPO needs a MuJoCo environment")
     _restore(restore_env_state, path, "env.sim_state, env.rng", trainer.env, arrays)
+    if trainer.ep_len == 0:
+        reset = reset_observation(trainer.env)
+        check_reset_observation(trainer.obs_n, None if reset is None else
+                                trainer.agent.obs_norm(reset), "loop.obs_n", path)
     trainer.saved_step = trainer.t
     rundir.truncate_progress(trainer.out / "progress.csv", trainer.t, PPO_COLUMNS)
 
@@ -134,32 +138,10 @@ def _restore(setter, path, key, *args):
 
 def run_config(run_dir, total_steps=None):
     """The PPO run's validated config from its ``config.json``."""
-    path = Path(run_dir) / "config.json"
-    try:
-        data = json.loads(path.read_text())
-        values = dict(data["config"])
-    except FileNotFoundError:
-        raise rundir.RunDirError(f"{path} is missing; the run cannot be resumed") from None
-    except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as exc:
-        raise rundir.RunDirError(f"{path} holds no readable config: {exc}") from exc
-    if total_steps is not None:
-        values["total_steps"] = int(total_steps)
+    path, values = rundir.recorded_config(run_dir, total_steps)
     try:
         return ppo_from_dict(values)
     except (TypeError, ValueError) as exc:
         raise rundir.RunDirError(f"{path} holds an invalid PPO config: {exc}") from exc
 
 
-def check_meta(meta, config, path):
-    """Refuse a checkpoint of another run: algorithm, config (but total_steps) and env."""
-    if meta.get("algo") != "ppo":
-        raise CheckpointError(f"{path} is not a PPO checkpoint (algo = {meta.get('algo')!r})")
-    try:
-        recorded = ppo_from_dict(meta["config"]).to_dict()
-    except (KeyError, TypeError, ValueError) as exc:
-        raise CheckpointError(f"{path} has an invalid PPO config: {exc}") from exc
-    for key, mine in config.to_dict().items():
-        if key not in rundir.MAY_CHANGE_ON_RESUME and recorded[key] != mine:
-            raise CheckpointError(f"{path} was written with {key}={recorded[key]!r}, but the "
-                                  f"run's config.json has {key}={mine!r}; it belongs to "
-                                  "another run")

@@ -46,8 +46,8 @@ class PPOTrainer:
 
     def __init__(self, config, out_dir):
         self.config, self.out = config, Path(out_dir)
-        self.env = make_env(config.env, config.max_episode_steps)
-        self.eval_env = make_env(config.env, config.max_episode_steps)
+        self.env = make_env(config.env, config.max_episode_steps, algo="PPO")
+        self.eval_env = make_env(config.env, config.max_episode_steps, algo="PPO")
         obs_dim, act_dim = self.env.observation_space.shape[0], self.env.action_space.shape[0]
         check_ppo_memory(config, obs_dim, act_dim)
         self.scale = ActionScaler(self.env.action_space)
@@ -211,7 +211,7 @@ def resume(run_dir, total_steps=None, env=None):
         meta = C.read_meta(path)
         config = checkpoint.run_config(run_dir, total_steps)
         trusted_env_id(config.env, env, f"{run_dir / 'config.json'}")
-        checkpoint.check_meta(meta, config, path)
+        rundir.check_meta(meta, config, path)
         trainer = PPOTrainer(config, run_dir)
         rundir.check_dims(meta, path, config.env, trainer.agent.obs_dim, trainer.agent.act_dim)
         arrays, _ = C.load(path, checkpoint.expected_state(trainer))

@@ -11,9 +11,11 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.wrappers import TimeLimit
 
+from teac_np.training.checkpoint_checks import UnreadableText, parse_json
+
 
 class EnvError(ValueError):
-    """An environment id that cannot be used for TEAC (unknown, or not a Box action space)."""
+    """An environment id that cannot be used (unknown, or not a Box action space)."""
 
 
 def trusted_env_id(recorded, typed=None, source="the checkpoint"):
@@ -41,8 +43,9 @@ def trusted_env_id(recorded, typed=None, source="the checkpoint"):
     return recorded
 
 
-def make_env(env_id, max_episode_steps=None, render_mode=None):
-    """``gymnasium.make`` with clear errors; ids of the form ``module:EnvName-v0`` work too."""
+def make_env(env_id, max_episode_steps=None, render_mode=None, algo="TEAC"):
+    """``gymnasium.make`` with clear errors, naming ``algo`` (the algorithm the environment
+    is for) when its spaces do not fit; ids of the form ``module:EnvName-v0`` work too."""
     kwargs = {} if render_mode is None else {"render_mode": render_mode}
     try:
         env = gym.make(env_id, max_episode_steps=max_episode_steps, **kwargs)
@@ -52,16 +55,17 @@ def make_env(env_id, max_episode_steps=None, render_mode=None):
         space = env.action_space
         env.close()
         raise EnvError(f"environment {env_id!r} has a {type(space).__name__} action space; "
-                       "TEAC needs a continuous (Box) action space")
+                       f"{algo} needs a continuous (Box) action space")
     obs_space = env.observation_space
     if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) != 1:
         env.close()
-        raise EnvError(f"environment {env_id!r} must have a flat Box observation space")
+        raise EnvError(f"environment {env_id!r} must have a flat Box observation space for "
+                       f"{algo}")
     low, high = env.action_space.low, env.action_space.high
     if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high))):
         env.close()
-        raise EnvError(f"environment {env_id!r} has an unbounded action space; a tanh policy "
-                       "needs finite bounds")
+        raise EnvError(f"environment {env_id!r} has an unbounded action space; {algo}'s "
+                       "actions are scaled from [-1, 1] onto its bounds, which must be finite")
     return env
 
 
@@ -107,9 +111,9 @@ def rng_state_json(gen):
 def set_rng_state_json(gen, text):
     """Inverse of :func:`rng_state_json`; any malformed state is a ValueError."""
     try:
-        state = json.loads(str(text))
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"generator state is not JSON: {exc}") from exc
+        state = parse_json(str(text))
+    except UnreadableText as exc:
+        raise ValueError(f"generator state is not JSON: {exc}") from None
     found = state.get("bit_generator") if isinstance(state, dict) else state
     if found != type(gen.bit_generator).__name__:
         raise ValueError(f"generator state is for {found!r}")
@@ -139,6 +143,21 @@ def env_state(env):
         "env.elapsed_steps": np.array(-1 if limit is None else limit._elapsed_steps, np.int64),
         "env.rng": np.array(rng_state_json(base.np_random)),
     }
+
+
+def reset_observation(env):
+    """The observation a reset leaving the simulator in its current state returns, or None.
+
+    A MuJoCo environment's reset sets the state, runs ``mj_forward`` and returns
+    ``_get_obs()``; restoring a state (:func:`restore_env_state`) runs ``mj_forward`` too, so
+    the two are bit-identical right after a reset. Mid-episode they may not be: a step's
+    observation can read quantities (contact forces, body positions) that ``mj_step`` left
+    from before its integration. None for other environments.
+    """
+    base = env.unwrapped
+    if _mujoco(env) is None or not callable(getattr(base, "_get_obs", None)):
+        return None
+    return np.asarray(base._get_obs(), np.float64)
 
 
 def restore_env_state(env, state):

@@ -27,6 +27,7 @@ from teac_np.training.envs import (
     ActionScaler,
     env_state,
     make_env,
+    reset_observation,
     restore_env_state,
     rng_state_json,
     trusted_env_id,
@@ -268,6 +269,9 @@ class Trainer:
             _restore(set_rng, path, key, gen, arrays[key])
         if "env.sim_state" in expected:
             _restore(restore_env_state, path, "env.sim_state, env.rng", self.env, arrays)
+            if self.ep_len == 0:
+                state_ranges.check_reset_observation(self.obs, reset_observation(self.env),
+                                                     "loop.obs", path)
         else:  # not MuJoCo: the episode in progress restarts
             self.obs, _ = self.env.reset()
             self.ep_return, self.ep_len = 0.0, 0
@@ -299,7 +303,7 @@ def resume(run_dir, total_steps=None, env=None):
         meta = checkpoint.read_meta(path)
         config = rundir.run_config(run_dir, total_steps)
         trusted_env_id(config.env, env, f"{run_dir / 'config.json'}")
-        rundir.check_meta(meta, config, path)
+        rundir.check_meta(meta, config, path, run_dir=run_dir)
         trainer = Trainer(config, run_dir)
         rundir.check_meta(meta, config, path, trainer.agent.obs_dim, trainer.agent.act_dim)
         arrays, _ = checkpoint.load(path, trainer.expected_state())
