@@ -129,10 +129,11 @@ fi
 # ten seeds (the numerics split's 0-4 and the calibration's 5-9), a change Adam undoes but for
 # its epsilon: the noise floor of a ten-seed comparison; and SAC at Tianshou's settings
 # (sac-tianshou, seeds 0-4), the anchor's own, and on its step grid to 110,000 (sac-tianshou-110k,
-# seeds 0-9); and the screen's second best, the tanh
+# seeds 0-9, and with time-limit cuts stored as terminals, sac-tianshou-110k-cut-terminal);
+# and the screen's second best, the tanh
 # correction's 1e-6 alone (sac-sb3-schedule-eps), over ten seeds once its seeds 5-9 are in
 final_runs=$(with_runs $R/sac_final_hopper $R/sac_sb3_hopper $R/sac_half_calibration_hopper \
-  $R/sac_tianshou_hopper $R/sac_tianshou_grid_hopper)
+  $R/sac_tianshou_hopper $R/sac_tianshou_grid_hopper $R/sac_tianshou_grid_cut_terminal_hopper)
 eps=$(with_runs $R/sac_sb3_schedule_eps_hopper)
 if [ -n "$final_runs" ]; then
   final=$(with_runs $R/sac_screen_hopper/label=sac-sb3 $R/sac_screen_hopper/label=sac-sb3-schedule \

@@ -56,7 +56,7 @@ OURS = {  # per task, this project's runs to compare: sac-sb3 and teac-floor-sb3
                "teac_sac_hopper_seeds10_19/label=sac-sb3",
                "teac_sb3_base_hopper/label=teac-floor-sb3",
                "teac_sac_hopper_seeds10_19/label=teac-floor-sb3", "sac_tianshou_hopper",
-               "sac_tianshou_grid_hopper"],
+               "sac_tianshou_grid_hopper", "sac_tianshou_grid_cut_terminal_hopper"],
     "Walker2d": [*(f"{d}/env=Walker2d-v5" for d in PRESETS), "sac_sb3_walker2d_v4",
                  "teac_walker2d_v4", "presets_walker2d_v4_seeds5_9"],
     "HalfCheetah": [f"{d}/env=HalfCheetah-v5" for d in PRESETS],

@@ -71,7 +71,8 @@ FIGURE4 = [R / "figure1_walker_cheetah" / "env=HalfCheetah-v5" / "variant=sac",
 FIGURE4_BY = ["variant", "tau"]
 FLOOR_TAU = [R / "probe_log_std_floor" / f"seed={k}" for k in range(3)]
 SAC_FINAL = (R / "sac_final_hopper", R / "sac_sb3_hopper", R / "sac_half_calibration_hopper",
-             R / "sac_tianshou_hopper", R / "sac_tianshou_grid_hopper")
+             R / "sac_tianshou_hopper", R / "sac_tianshou_grid_hopper",
+             R / "sac_tianshou_grid_cut_terminal_hopper")
 SAC_SB3 = (R / "sac_screen_hopper" / "label=sac-sb3", R / "sac_final_hopper" / "label=sac-sb3")
 TEAC_SB3_BASE = (R / "teac_sb3_base_hopper", R / "teac_sb3_base_tau_hopper",
                  R / "teac_sb3_base_tau001_hopper", R / "teac_sb3_base_alpha0_hopper",
