@@ -183,15 +183,13 @@ def check_peer_memory(algo, settings, obs_dim, act_dim, available=None):
     buffer) fit in this machine's memory, found before torch allocates them: teac-np's own
     estimates for the same networks, in float32 as SB3's torch policies are."""
     widths = tuple(settings["net_arch"])
-    if algo == "sac":
-        sized = SimpleNamespace(dtype="float32", buffer_size=settings["buffer_size"],
-                                hidden=widths)
-        check = lambda: check_memory(sized, obs_dim, act_dim, available)  # noqa: E731
-    else:
-        sized = SimpleNamespace(dtype="float32", n_steps=settings["n_steps"], hidden=widths)
-        check = lambda: check_ppo_memory(sized, obs_dim, act_dim, available)  # noqa: E731
     try:
-        check()
+        if algo == "sac":
+            check_memory(SimpleNamespace(dtype="float32", buffer_size=settings["buffer_size"],
+                                         hidden=widths), obs_dim, act_dim, available)
+        else:
+            check_ppo_memory(SimpleNamespace(dtype="float32", n_steps=settings["n_steps"],
+                                             hidden=widths), obs_dim, act_dim, available)
     except ValueError as exc:
         raise PeerError(f"--net-arch: {exc}") from None
 

@@ -179,22 +179,19 @@ def _check_rows(arrays, agent, t, ep_len, path):
     pos, ended = t % n, arrays["rollout.ended"]
     truncated = (ended > 0) & (arrays["rollout.terminated"] == 0)
     boot = arrays["rollout.boot"]
-    _refuse_rows(path, "rollout.boot", boot, (boot != 0) & ~truncated,
-                 "on a row that was not truncated (rollout.ended 0, or rollout.terminated "
-                 "1): boot is V(s') only at a truncation, 0 elsewhere")
+    state_ranges.refuse_where(path, "rollout.boot", boot, (boot != 0) & ~truncated,
+                              "on a row that was not truncated (rollout.ended 0, or "
+                              "rollout.terminated 1): boot is V(s') only at a truncation, 0 "
+                              "elsewhere")
     if t < n:
         for name in FIELDS:
             values = arrays[f"rollout.{name}"]
             unwritten = np.zeros(values.shape, bool)
             unwritten[t:] = values[t:] != 0
-            _refuse_rows(path, f"rollout.{name}", values, unwritten,
-                         f"in a row no step has written yet (step {t} of the first "
-                         "rollout): it is 0 there")
-    inside = np.zeros(n, bool)
-    inside[state_ranges.last_rows(t, min(ep_len, t, n), n)] = True
-    _refuse_rows(path, "rollout.ended", ended, inside & (ended != 0),
-                 f"inside the episode in progress (its {ep_len} steps so far, "
-                 "loop.counters[1]): none of them ended it")
+            state_ranges.refuse_where(path, f"rollout.{name}", values, unwritten,
+                                      f"in a row no step has written yet (step {t} of the "
+                                      "first rollout): it is 0 there")
+    state_ranges.check_episode_not_ended(ended, "rollout.ended", t, ep_len, n, path)
     before = t - ep_len - 1  # the step before the episode, if its row still holds it
     if before >= max(0, t - n) and not ended[before % n]:
         raise CheckpointError(f"{path}: rollout.ended[{before % n}] = 0.0 at step {before + 1}, "
@@ -219,18 +216,9 @@ def _check_rows(arrays, agent, t, ep_len, path):
     limit = bound * (1 + OUTPUT_TOL)
     high = np.zeros(n, bool)
     high[:pos] = truncated[:pos] & ~(np.abs(boot[:pos]) <= limit)
-    _refuse_rows(path, "rollout.boot", boot, high,
-                 f"beyond {limit:.6g}, the largest |V| the saved value network gives (Σ|w| + "
-                 "|b| of its head, whose inputs lie in [-1, 1])")
-
-
-def _refuse_rows(path, key, values, bad, why):
-    """A CheckpointError naming the first element of ``values`` where ``bad`` (of its shape)
-    holds."""
-    if bad.any():
-        index = np.unravel_index(int(np.argmax(bad)), values.shape)
-        where = ", ".join(str(int(i)) for i in index)
-        raise CheckpointError(f"{path}: {key}[{where}] = {float(values[index])!r} {why}")
+    state_ranges.refuse_where(path, "rollout.boot", boot, high,
+                              f"beyond {limit:.6g}, the largest |V| the saved value network "
+                              "gives (Σ|w| + |b| of its head, whose inputs lie in [-1, 1])")
 
 
 def check_last_info(info, arrays, agent, path):

@@ -168,16 +168,8 @@ def check_episode_return(arrays, rewards, path):
 def _check_episode_in_buffer(arrays, config, t, ep_len, path):
     """No step of the episode in progress terminated it (``buffer.done`` 0 in its rows), and
     the loop's observation is the next state of its last step."""
-    kept = min(ep_len, t, config.buffer_size)
-    rows = last_rows(t, kept, config.buffer_size)
-    done = arrays["buffer.done"]
-    bad = np.zeros(done.shape, bool)
-    bad[rows] = done[rows] != 0
-    if bad.any():
-        i = int(np.argmax(bad))
-        raise CheckpointError(f"{path}: buffer.done[{i}] = {float(done[i])!r} inside the "
-                              f"episode in progress (its {ep_len} steps so far, "
-                              "loop.counters[1]): none of them ended it")
+    check_episode_not_ended(arrays["buffer.done"], "buffer.done", t, ep_len,
+                            config.buffer_size, path)
     if ep_len:
         row = (t - 1) % config.buffer_size
         last = arrays["buffer.next_obs"][row]
@@ -186,6 +178,26 @@ def _check_episode_in_buffer(arrays, config, t, ep_len, path):
         if not np.array_equal(obs, last):
             raise CheckpointError(f"{path}: loop.obs is not buffer.next_obs[{row}], the next "
                                   "state of the last step, though the episode goes on")
+
+
+def check_episode_not_ended(flags, key, t, ep_len, size, path):
+    """No step of the episode in progress ended it: ``flags`` (a ring of ``size`` rows, step
+    s in row s mod size: TEAC's ``buffer.done``, PPO's ``rollout.ended``) is 0 in the rows
+    of its last min(ep_len, t, size) steps."""
+    rows = last_rows(t, min(ep_len, t, size), size)
+    bad = np.zeros(flags.shape, bool)
+    bad[rows] = flags[rows] != 0
+    refuse_where(path, key, flags, bad, f"inside the episode in progress (its {ep_len} steps "
+                 "so far, loop.counters[1]): none of them ended it")
+
+
+def refuse_where(path, key, values, bad, why):
+    """A CheckpointError naming the first element of ``values`` where ``bad`` (a mask of its
+    shape) holds: ``{path}: {key}[i, …] = value {why}``."""
+    if bad.any():
+        index = np.unravel_index(int(np.argmax(bad)), values.shape)
+        where = ", ".join(str(int(i)) for i in index)
+        raise CheckpointError(f"{path}: {key}[{where}] = {float(values[index])!r} {why}")
 
 
 def check_reset_observation(obs, reset_obs, key, path):
