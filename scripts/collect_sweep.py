@@ -4,6 +4,8 @@
 
 Copies ``sweep.json`` and, of every finished or failed run, ``config.json`` and
 ``progress.csv`` (the files that are committed; checkpoints and replay buffers never are).
+The copied ``sweep.json`` names its spec by its path inside the repository (or by its file
+name alone, for a spec kept elsewhere), never by the machine's absolute path.
 Runs still pending, running or stopped are left for a later copy. A run whose
 ``config.json`` does not list the environments it was made in (code before they were
 recorded) gets an ``environment.json`` of this machine's libraries and CPU: run this on
@@ -32,6 +34,7 @@ from teac_np.training.provenance import environment, recorded_environments
 
 _PART = re.compile(r"^[A-Za-z0-9._+=-]+$")
 _RESULTS = ("config.json", "progress.csv")
+_REPOSITORY = Path(__file__).resolve().parents[1]
 _DIR_FLAGS = os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW
 _FILE_FLAGS = os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK  # a FIFO opens (then is refused)
 
@@ -41,7 +44,8 @@ class CollectError(ValueError):
 
 
 def read_record(sweep_dir):
-    """The runs of ``SWEEP_DIR/sweep.json``, each name a relative path inside the sweep."""
+    """``SWEEP_DIR/sweep.json``, whose runs are each named by a relative path inside the
+    sweep."""
     path = Path(sweep_dir) / "sweep.json"
     fd = open_inside(sweep_dir, "sweep.json")
     if fd is None:
@@ -62,7 +66,19 @@ def read_record(sweep_dir):
             raise CollectError(f"{path}: run name {name!r} is not a path inside the sweep")
         if not isinstance(entry, dict):
             raise CollectError(f"{path}: run {name}'s entry is not a table")
-    return runs
+    if not isinstance(record.get("spec_file"), str):
+        raise CollectError(f"{path}: spec_file is not a path")
+    return record
+
+
+def public_spec_file(spec_file):
+    """``spec_file`` as the repository names it: its path inside the repository, or its
+    file name for a spec kept elsewhere (so no machine's directories are committed)."""
+    path = Path(spec_file)
+    try:
+        return path.resolve().relative_to(_REPOSITORY).as_posix()
+    except (OSError, ValueError):
+        return path.name
 
 
 def open_inside(sweep_dir, name):
@@ -130,7 +146,8 @@ def _copy(sweep_dir, name, dest):
 
 def collect(sweep_dir, dest):
     sweep_dir, dest = Path(sweep_dir), Path(dest)
-    runs = read_record(sweep_dir)
+    record = read_record(sweep_dir)
+    runs = record["runs"]
     here, there = sweep_dir.resolve(), dest.resolve()
     if here == there or here in there.parents or there in here.parents:
         raise CollectError(f"DEST_DIR {dest} and SWEEP_DIR {sweep_dir} must not hold each other")
@@ -145,7 +162,8 @@ def collect(sweep_dir, dest):
         dest.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise CollectError(f"DEST_DIR {dest}: cannot make it ({exc.strerror})") from None
-    _copy(sweep_dir, "sweep.json", dest / "sweep.json")
+    record["spec_file"] = public_spec_file(record["spec_file"])
+    (dest / "sweep.json").write_text(json.dumps(record, indent=2) + "\n")
     copied = []
     for name, entry in done.items():
         (dest / name).mkdir(parents=True, exist_ok=True)

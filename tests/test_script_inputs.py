@@ -25,6 +25,8 @@ from test_hostile_files import _npy, assert_one_line_error
     ('{"runs": {"../../outside": {"state": "finished"}}}', "is not a path inside the sweep"),
     ('{"runs": {"label=a/../../x": {"state": "finished"}}}', "is not a path inside the sweep"),
     ('{"runs": {"seed=0": "finished"}}', "entry is not a table"),
+    ('{"runs": {}}', "spec_file is not a path"),
+    ('{"runs": {}, "spec_file": 3}', "spec_file is not a path"),
 ])
 def test_collect_sweep_refuses_a_bad_record_in_one_line_and_writes_nothing(
         capsys, tmp_path, text, words):
@@ -210,7 +212,7 @@ def test_collect_sweep_refuses_a_destination_that_holds_the_sweep_or_is_a_file(
     main = load_script("collect_sweep").main
     sweep = tmp_path / "sweep"
     sweep.mkdir()
-    (sweep / "sweep.json").write_text('{"runs": {}}')
+    (sweep / "sweep.json").write_text('{"runs": {}, "spec_file": "s.toml"}')
     for dest, words in ((sweep, "must not hold each other"), (tmp_path, "must not hold each other"),
                         (sweep / "inner", "must not hold each other")):
         assert_one_line_error(main([str(sweep), str(dest)]), capsys.readouterr().err, words)
@@ -227,7 +229,8 @@ def _sweep_of_two_runs(tmp_path):
     runs = {"label=a/seed=0": "finished", "label=a/seed=1": "failed", "label=b/seed=0": "running"}
     sweep.mkdir()
     (sweep / "sweep.json").write_text(json.dumps(
-        {"runs": {name: {"state": state} for name, state in runs.items()}}))
+        {"spec_file": str(tmp_path / "machine" / "specs" / "two.toml"),
+         "runs": {name: {"state": state} for name, state in runs.items()}}))
     for name in runs:
         (sweep / name).mkdir(parents=True)
         listed = [{"python": "3.11"}] if name.endswith("seed=0") else []
@@ -249,9 +252,30 @@ def test_collect_sweep_copies_finished_and_failed_runs_results_only(capsys, tmp_
     assert copied == ["label=a/seed=0/config.json", "label=a/seed=0/progress.csv",
                       "label=a/seed=1/config.json", "label=a/seed=1/environment.json",
                       "label=a/seed=1/progress.csv", "sweep.json"]
-    for name in ("sweep.json", "label=a/seed=0/config.json", "label=a/seed=1/progress.csv"):
+    for name in ("label=a/seed=0/config.json", "label=a/seed=1/progress.csv"):
         assert (dest / name).read_bytes() == (sweep / name).read_bytes(), name
     assert (dest / "label=a/seed=0/progress.csv").stat().st_mtime_ns == 2_000_000_000
+    record, copied_record = (json.loads((d / "sweep.json").read_text()) for d in (sweep, dest))
+    assert copied_record == {**record, "spec_file": "two.toml"}  # no machine path committed
+
+
+def test_collect_sweep_names_a_spec_inside_the_repository_by_its_path_there(tmp_path):
+    """A committed sweep.json names its spec as the repository does (results/specs/X.toml),
+    whatever directory the sweep was started from; every committed record does."""
+    from pathlib import Path
+
+    from helpers_scripts import load_script
+
+    script = load_script("collect_sweep")
+    repository = Path(__file__).resolve().parents[1]
+    spec = repository / "results" / "specs" / "figure1_hopper.toml"
+    assert script.public_spec_file(str(spec)) == "results/specs/figure1_hopper.toml"
+    assert script.public_spec_file(str(tmp_path / "elsewhere.toml")) == "elsewhere.toml"
+    for record_path in sorted((repository / "results").rglob("sweep.json")):
+        spec_file = json.loads(record_path.read_text())["spec_file"]
+        assert spec_file.startswith("results/specs/") and (repository / spec_file).is_file(), (
+            f"{record_path.relative_to(repository)}: spec_file {spec_file!r} is not a spec "
+            "of the repository")
 
 
 def _make_bad(sweep, part, kind, outside):
