@@ -178,6 +178,26 @@ if [ -n "$fresh" ]; then
   table $R/teac_sac_hopper_seeds5_19.md teac-np summarize $unselected --by label \
     --versus label=sac-sb3
 fi
+# seeds 20-29 of sac-sb3, teac-floor-sb3 and its tau = 0.1 alone, and with seeds 5-19 as the
+# twenty-five seeds on which no choice was made: each against sac-sb3, and the two bounds
+# against each other (they differ in tau alone: is the binding bound what holds TEAC below?)
+later=$(with_runs $R/teac_sac_hopper_seeds20_29)
+if [ -n "$later" ]; then
+  table $R/teac_sac_hopper_seeds20_29.md teac-np summarize $later --by label \
+    --versus label=sac-sb3
+  bounds25="$(with_runs $(seed_dirs $R/teac_sb3_base_hopper/label=teac-floor-sb3 5 9) \
+    $R/teac_sac_hopper_seeds10_19/label=teac-floor-sb3 \
+    $(seed_dirs $R/teac_sb3_base_tau01_hopper/label=teac-floor-sb3-tau0.1 5 19) \
+    $later/label=teac-floor-sb3 $later/label=teac-floor-sb3-tau0.1)"
+  unselected25="$(with_runs $R/sac_final_hopper/label=sac-sb3 \
+    $R/teac_sac_hopper_seeds10_19/label=sac-sb3 $later/label=sac-sb3) $bounds25"
+  teac-np plot $unselected25 --by label --out $R/teac_sac_hopper_seeds5_29.png
+  table $R/teac_sac_hopper_seeds5_29.md teac-np summarize $unselected25 --by label \
+    --versus label=sac-sb3
+  table $R/teac_tau_hopper_seeds5_29.md teac-np summarize $bounds25 --by label \
+    --versus label=teac-floor-sb3
+  table $R/teac_sac_hopper_seeds5_29_binds.md teac-np binds $unselected25 --by label
+fi
 # the two presets' configurations on Walker2d-v5 and HalfCheetah-v5, seeds 0-9: TEAC's
 # default against SAC on their shared base, each task against its own sac-sb3; and the
 # README's figure, the two presets on the three tasks (Hopper-v5 over seeds 0-19)

@@ -94,6 +94,15 @@ UNSELECTED = (  # seeds 5-19, on which no configuration was chosen (the screens 
     R / "teac_sb3_base_tau001_hopper", FRESH,
     *(R / "teac_sb3_base_tau01_hopper" / "label=teac-floor-sb3-tau0.1" / f"seed={k}"
       for k in range(5, 20)))
+LATER = R / "teac_sac_hopper_seeds20_29"
+BOUNDS25 = (  # seeds 5-29 of teac-floor-sb3 and its tau = 0.1, which differ in tau alone
+    *(R / "teac_sb3_base_hopper" / "label=teac-floor-sb3" / f"seed={k}" for k in range(5, 10)),
+    FRESH / "label=teac-floor-sb3",
+    *(R / "teac_sb3_base_tau01_hopper" / "label=teac-floor-sb3-tau0.1" / f"seed={k}"
+      for k in range(5, 20)),
+    LATER / "label=teac-floor-sb3", LATER / "label=teac-floor-sb3-tau0.1")
+UNSELECTED25 = (R / "sac_final_hopper" / "label=sac-sb3", FRESH / "label=sac-sb3",
+                LATER / "label=sac-sb3", *BOUNDS25)  # and sac-sb3's seeds 5-29
 TABLES = {  # each committed table, and the call scripts/figures_and_tables.sh makes for it
     "summary.md": lambda: summarize([R / "hopper"], names=HOPPER_NAMES),
     "divergence_candidates.md": lambda: summarize([R / "divergence_candidates" / "sweep"],
@@ -144,6 +153,12 @@ TABLES = {  # each committed table, and the call scripts/figures_and_tables.sh m
     "teac_sac_hopper_seeds0_19_binds.md": lambda: binds(_held(*POOLED), ["label"]),
     "teac_sac_hopper_seeds5_19.md": lambda: summarize(_held(*UNSELECTED), ["label"],
                                                       "label=sac-sb3"),
+    "teac_sac_hopper_seeds20_29.md": lambda: summarize([LATER], ["label"], "label=sac-sb3"),
+    "teac_sac_hopper_seeds5_29.md": lambda: summarize(_held(*UNSELECTED25), ["label"],
+                                                      "label=sac-sb3"),
+    "teac_tau_hopper_seeds5_29.md": lambda: summarize(_held(*BOUNDS25), ["label"],
+                                                      "label=teac-floor-sb3"),
+    "teac_sac_hopper_seeds5_29_binds.md": lambda: binds(_held(*UNSELECTED25), ["label"]),
     "presets_walker_cheetah.md": lambda: summarize(_held(*PRESETS), ["label"], "label=sac-sb3"),
     "presets_walker_cheetah_binds.md": lambda: binds(_held(*PRESETS), ["label"]),
     "walker2d_versions.md": lambda: summarize(_held(*WALKER), ["label"], "label=sac-sb3"),
