@@ -540,7 +540,8 @@ def test_ppo_eval_of_a_policy_with_non_finite_outputs_is_one_line(straight, tmp_
     assert str(path) in err and "Warning" not in err
 
 
-def test_ppo_train_eval_resume_summarize_from_the_command_line(tmp_path, capsys):
+def test_ppo_train_eval_resume_summarize_plot_from_the_command_line(tmp_path, capsys,
+                                                                     monkeypatch):
     out = tmp_path / "r"
     assert cli.main(["train", "--algo", "ppo", "--out", str(out), "--steps", "512",
                      "--n-steps", "256", "--n-minibatches", "4", "--n-epochs", "1",
@@ -556,6 +557,17 @@ def test_ppo_train_eval_resume_summarize_from_the_command_line(tmp_path, capsys)
         assert column in header
     assert cli.main(["train", "--algo", "ppo", "--resume", str(out), "--n-epochs", "3"]) == 2
     assert "only --steps may change" in capsys.readouterr().err
+    from teac_np.analysis import plotting
+
+    drawn, aligned = [], plotting.aligned
+    monkeypatch.setattr(plotting, "aligned",
+                        lambda runs, column: drawn.append(column) or aligned(runs, column))
+    fig = tmp_path / "fig.png"
+    assert cli.main(["plot", str(out), "--out", str(fig)]) == 0
+    # the curve, then PPO's four diagnostics (not TEAC's α, β, KL-vs-τ and entropy-vs-η)
+    assert drawn == ["eval_return_mean", *(column for column, _, _ in plotting.PPO_PANELS)]
+    for png in (fig, tmp_path / "fig_diagnostics.png"):
+        assert png.read_bytes().startswith(b"\x89PNG"), png
 
 
 def test_ppo_sweep_spec_runs_are_ppo_configs_whose_flags_rebuild_them():

@@ -231,3 +231,7 @@ def test_the_duals_column_counts_runs_and_names_each_dual_and_side():
     sac = run([0.0, 0.0], [0.5, 0.4], learn_alpha=False)
     assert _duals_cell([both, beta_slack, sac]) == "2 (α above: 1, β below: 2)"
     assert _duals_cell([sac]) == "0"
+    ppo = (None, {"value_loss": np.array([1.0, 0.5])}, {"algo": "ppo"})
+    assert _duals_cell([ppo]) == "—"  # PPO has no dual: no count, not a count of 0
+    fixed = run([0.0, 0.0], [0.2, 0.2], learn_alpha=False)
+    assert _duals_cell([(None, fixed[1], {"learn_alpha": False, "learn_beta": False})]) == "—"

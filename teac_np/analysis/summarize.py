@@ -75,7 +75,12 @@ def duals_left_range(runs, low=DUAL_RANGE[0], high=DUAL_RANGE[1]):
 
 
 def _duals_cell(runs):
-    """'0', or e.g. '2 (α above: 1, β below: 2)': the runs with a dual outside the range."""
+    """'0', or e.g. '2 (α above: 1, β below: 2)': the runs with a dual outside the range;
+    '—' for a group whose runs have no dual to learn (PPO's)."""
+    if not any(config.get(learned, True) and prog.get(name) is not None
+               for _, prog, config in runs
+               for name, learned in (("alpha", "learn_alpha"), ("beta", "learn_beta"))):
+        return "—"
     either, counts = duals_left_range(runs)
     detail = ", ".join(f"{key}: {n}" for key, n in counts.items() if n)
     return f"{either} ({detail})" if either else "0"
