@@ -46,9 +46,10 @@ def clipped_surrogate(r, adv, eps):
     Returns ``(L, d_r, clipped)``: d_r (B,) the gradient with respect to r, and the
     fraction of samples with |r − 1| > ε. The clipped term is constant in r, so
     d_r = −A/B where the unclipped term is the minimum and 0 where the clipped one is
-    strictly smaller: r > 1 + ε with A > 0, or r < 1 − ε with A < 0. On the kinks
-    r = 1 ± ε both terms are equal and d_r = −A/B is taken, the one-sided derivative from
-    inside the interval (PyTorch's min and clamp give the same; ppo_clip.md).
+    strictly smaller: r > 1 + ε with A > 0, or r < 1 − ε with A < 0. On a sample's kink
+    (r = 1 + ε with A > 0, r = 1 − ε with A < 0) both terms are equal and d_r = −A/B is
+    taken, the one-sided derivative from inside the interval (PyTorch's min and clamp give
+    the same; ppo_clip.md).
     """
     unclipped = r * adv
     clipped = np.clip(r, 1.0 - eps, 1.0 + eps) * adv
