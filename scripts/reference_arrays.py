@@ -3,6 +3,12 @@
     python scripts/reference_arrays.py save REF.npz      # at one commit
     python scripts/reference_arrays.py compare REF.npz   # at another
 
+Each runs the code of the checkout the script is in (a detached worktree of the other
+commit, say), not the package an environment has installed: the script puts its own
+repository first on ``sys.path``. A commit whose script predates that needs
+``PYTHONPATH=<its worktree>`` for the same. Both runs on one machine: another CPU or
+library build can differ in the last digits of float64 (``results/simd_check.txt``).
+
 Cases run on the ``paper`` variant unless they name another (the case called ``teac`` is
 teac-paper, the paper as written; ``dual-adam`` is teac-dual-adam, and ``teac-floor`` adds a
 log-std floor of −5 to it). ``teac-preset`` and ``sac-preset`` are whatever the ``teac`` and
@@ -17,8 +23,11 @@ unless every array is equal bit for bit.
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
-import numpy as np
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's teac_np
+
+import numpy as np  # noqa: E402
 
 try:
     from teac_np.core.agent import TEACAgent

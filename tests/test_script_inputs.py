@@ -329,3 +329,24 @@ def test_collect_sweep_refuses_a_link_or_a_special_file_and_copies_nothing(
     err = capsys.readouterr().err
     assert_one_line_error(code, err, f"{sweep / part}: {words.format(target=target)}")
     assert not dest.exists()
+
+
+def test_reference_arrays_runs_the_code_of_its_own_checkout(tmp_path):
+    """``save`` at one commit and ``compare`` at another mean each run's own teac_np: a
+    package found first elsewhere (an editable install of another checkout, PYTHONPATH)
+    must not be the one measured, or both runs measure the same code and always agree.
+
+    Bug caught: the script importing whichever teac_np the environment finds first."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    shadow = tmp_path / "teac_np"
+    shadow.mkdir()
+    (shadow / "__init__.py").write_text("raise ImportError('the shadowing teac_np ran')\n")
+    script = Path(__file__).resolve().parents[1] / "scripts" / "reference_arrays.py"
+    done = subprocess.run([sys.executable, str(script), "--help"], cwd=tmp_path,
+                          env={**os.environ, "PYTHONPATH": str(tmp_path)},
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0 and "shadowing" not in done.stderr, done.stderr[-500:]
+    assert "compare" in done.stdout
