@@ -160,6 +160,9 @@ fi
 # configuration was chosen, and over seeds 0-19 pooled (the question of the README), with the
 # paper's tuned tau = 0.1 for Hopper over seeds 0-19 beside them; how often each bound binds
 fresh=$(with_runs $R/teac_sac_hopper_seeds10_19)
+# seeds 5-9 of teac-floor-sb3 and 5-19 of its tau = 0.1, among the seeds no choice was made on
+teac_5_9=$(seed_dirs $R/teac_sb3_base_hopper/label=teac-floor-sb3 5 9)
+tau01_5_19=$(seed_dirs $R/teac_sb3_base_tau01_hopper/label=teac-floor-sb3-tau0.1 5 19)
 if [ -n "$fresh" ]; then
   table $R/teac_sac_hopper_seeds10_19.md teac-np summarize $fresh --by label \
     --versus label=sac-sb3
@@ -172,9 +175,8 @@ if [ -n "$fresh" ]; then
   table $R/teac_sac_hopper_seeds0_19_binds.md teac-np binds $pooled --by label
   # seeds 5-19, the fifteen on which no choice was made (the SAC and tau screens chose on
   # seeds 0-4): sac-sb3, teac-floor-sb3, its tau = 0.01 and the paper's tau = 0.1
-  unselected="$(with_runs $R/sac_final_hopper/label=sac-sb3 $(seed_dirs \
-    $R/teac_sb3_base_hopper/label=teac-floor-sb3 5 9) $R/teac_sb3_base_tau001_hopper) $fresh \
-    $(with_runs $(seed_dirs $R/teac_sb3_base_tau01_hopper/label=teac-floor-sb3-tau0.1 5 19))"
+  unselected="$(with_runs $R/sac_final_hopper/label=sac-sb3 $teac_5_9 \
+    $R/teac_sb3_base_tau001_hopper) $fresh $(with_runs $tau01_5_19)"
   table $R/teac_sac_hopper_seeds5_19.md teac-np summarize $unselected --by label \
     --versus label=sac-sb3
 fi
@@ -185,10 +187,8 @@ later=$(with_runs $R/teac_sac_hopper_seeds20_29)
 if [ -n "$later" ]; then
   table $R/teac_sac_hopper_seeds20_29.md teac-np summarize $later --by label \
     --versus label=sac-sb3
-  bounds25="$(with_runs $(seed_dirs $R/teac_sb3_base_hopper/label=teac-floor-sb3 5 9) \
-    $R/teac_sac_hopper_seeds10_19/label=teac-floor-sb3 \
-    $(seed_dirs $R/teac_sb3_base_tau01_hopper/label=teac-floor-sb3-tau0.1 5 19) \
-    $later/label=teac-floor-sb3 $later/label=teac-floor-sb3-tau0.1)"
+  bounds25="$(with_runs $teac_5_9 $R/teac_sac_hopper_seeds10_19/label=teac-floor-sb3 \
+    $tau01_5_19 $later/label=teac-floor-sb3 $later/label=teac-floor-sb3-tau0.1)"
   unselected25="$(with_runs $R/sac_final_hopper/label=sac-sb3 \
     $R/teac_sac_hopper_seeds10_19/label=sac-sb3 $later/label=sac-sb3) $bounds25"
   teac-np plot $unselected25 --by label --out $R/teac_sac_hopper_seeds5_29.png

@@ -88,18 +88,16 @@ FRESH = R / "teac_sac_hopper_seeds10_19"
 POOLED = (*SAC_SB3, R / "teac_sb3_base_hopper" / "label=teac-floor-sb3",
           R / "teac_sb3_base_tau_hopper" / "label=teac-floor-sb3-tau0.01",
           R / "teac_sb3_base_tau001_hopper", FRESH, R / "teac_sb3_base_tau01_hopper")
+TEAC_5_9 = tuple(R / "teac_sb3_base_hopper" / "label=teac-floor-sb3" / f"seed={k}"
+                 for k in range(5, 10))
+TAU01_5_19 = tuple(R / "teac_sb3_base_tau01_hopper" / "label=teac-floor-sb3-tau0.1" / f"seed={k}"
+                   for k in range(5, 20))
 UNSELECTED = (  # seeds 5-19, on which no configuration was chosen (the screens used 0-4)
-    R / "sac_final_hopper" / "label=sac-sb3",
-    *(R / "teac_sb3_base_hopper" / "label=teac-floor-sb3" / f"seed={k}" for k in range(5, 10)),
-    R / "teac_sb3_base_tau001_hopper", FRESH,
-    *(R / "teac_sb3_base_tau01_hopper" / "label=teac-floor-sb3-tau0.1" / f"seed={k}"
-      for k in range(5, 20)))
+    R / "sac_final_hopper" / "label=sac-sb3", *TEAC_5_9, R / "teac_sb3_base_tau001_hopper",
+    FRESH, *TAU01_5_19)
 LATER = R / "teac_sac_hopper_seeds20_29"
 BOUNDS25 = (  # seeds 5-29 of teac-floor-sb3 and its tau = 0.1, which differ in tau alone
-    *(R / "teac_sb3_base_hopper" / "label=teac-floor-sb3" / f"seed={k}" for k in range(5, 10)),
-    FRESH / "label=teac-floor-sb3",
-    *(R / "teac_sb3_base_tau01_hopper" / "label=teac-floor-sb3-tau0.1" / f"seed={k}"
-      for k in range(5, 20)),
+    *TEAC_5_9, FRESH / "label=teac-floor-sb3", *TAU01_5_19,
     LATER / "label=teac-floor-sb3", LATER / "label=teac-floor-sb3-tau0.1")
 UNSELECTED25 = (R / "sac_final_hopper" / "label=sac-sb3", FRESH / "label=sac-sb3",
                 LATER / "label=sac-sb3", *BOUNDS25)  # and sac-sb3's seeds 5-29

@@ -52,6 +52,15 @@ def window_means(steps, values, window=WINDOW):
     return np.where(np.all(np.isfinite(block), axis=1), block.mean(axis=1), np.nan)
 
 
+def learned_duals(prog, config):
+    """``(symbol, values)`` of each dual the run learns and logs: α and β unless its config
+    fixes one (SAC's α ≡ 0, a fixed β); none for PPO, which has no dual."""
+    for dual, name, learned in (("α", "alpha", "learn_alpha"), ("β", "beta", "learn_beta")):
+        values = prog.get(name)
+        if config.get(learned, True) and values is not None:
+            yield dual, values
+
+
 def duals_left_range(runs, low=DUAL_RANGE[0], high=DUAL_RANGE[1]):
     """How many runs had a *learned* dual (α or β) outside [low, high] at some evaluation,
     and how many of them for each dual and side: ``(any, {"α above": n, "α below": n,
@@ -60,14 +69,12 @@ def duals_left_range(runs, low=DUAL_RANGE[0], high=DUAL_RANGE[1]):
     either, counts = 0, {f"{dual} {side}": 0 for dual in "αβ" for side in ("above", "below")}
     for _, prog, config in runs:
         left = set()
-        for dual, name, learned in (("α", "alpha", "learn_alpha"), ("β", "beta", "learn_beta")):
-            values = prog.get(name)
-            if config.get(learned, True) and values is not None and values.size:
-                finite = values[np.isfinite(values)]
-                if finite.size and finite.max() > high:
-                    left.add(f"{dual} above")
-                if finite.size and finite.min() < low:
-                    left.add(f"{dual} below")
+        for dual, values in learned_duals(prog, config):
+            finite = values[np.isfinite(values)]
+            if finite.size and finite.max() > high:
+                left.add(f"{dual} above")
+            if finite.size and finite.min() < low:
+                left.add(f"{dual} below")
         either += bool(left)
         for key in left:
             counts[key] += 1
@@ -77,9 +84,7 @@ def duals_left_range(runs, low=DUAL_RANGE[0], high=DUAL_RANGE[1]):
 def _duals_cell(runs):
     """'0', or e.g. '2 (α above: 1, β below: 2)': the runs with a dual outside the range;
     '—' for a group whose runs have no dual to learn (PPO's)."""
-    if not any(config.get(learned, True) and prog.get(name) is not None
-               for _, prog, config in runs
-               for name, learned in (("alpha", "learn_alpha"), ("beta", "learn_beta"))):
+    if not any(any(learned_duals(prog, config)) for _, prog, config in runs):
         return "—"
     either, counts = duals_left_range(runs)
     detail = ", ".join(f"{key}: {n}" for key, n in counts.items() if n)
